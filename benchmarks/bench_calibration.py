@@ -17,11 +17,11 @@ from pathlib import Path
 import numpy as np
 
 from napari_skinps.acquisition import Acquisition
-from napari_skinps.calibration_exposure import crosstalk_matrix, unmix
-from napari_skinps.calibration_file import Calibration, apply_calibration
-from napari_skinps.calibration_flatfield import correct_flat_field, flat_field
-from napari_skinps.colour_checker import detect_chart, patch_statistics, render_chart
-from napari_skinps.colour_correction import apply_colour_correction, fit_colour_correction
+from napari_skinps.calibration.exposure import crosstalk_matrix, unmix
+from napari_skinps.calibration.file import Calibration, apply_calibration
+from napari_skinps.calibration.flatfield import correct_flat_field, flat_field
+from napari_skinps.calibration.colour_checker import detect_chart, patch_statistics, render_chart
+from napari_skinps.calibration.colour_correction import apply_colour_correction, fit_colour_correction
 
 from _results import write_results  # benchmarks/_results.py (this folder is on sys.path)
 

@@ -34,7 +34,7 @@ from napari_skinps.hardware.led_controller import LedController
 from napari_skinps.hardware.sequence import capture
 from napari_skinps.hardware.sim_server import SimulatorServer
 from napari_skinps.hardware.simulator import DeviceSimulator
-from napari_skinps.rendering import SkinSampleSettings
+from napari_skinps.synthetic.rendering import SkinSampleSettings
 
 RESULTS = Path(__file__).resolve().parent / "results" / "capture.md"
 TARGET_MS = 20.0

@@ -13,7 +13,7 @@ import time
 import numpy as np
 from scipy import ndimage
 
-from napari_skinps.integration import integrate
+from napari_skinps.reconstruction.integration import integrate
 
 
 def surface(n: int, seed: int = 0) -> tuple[np.ndarray, np.ndarray, np.ndarray]:

@@ -4,7 +4,7 @@
 
 Input: the gradients of a synthetic skin surface (``skin_surface_for``, 0.065 mm/px) as three channels that
 differ like PS channels do (red smoothed over 0.4 mm, green exact, blue 1.1 × steeper), so the solver sees
-realistic spreads. Timed: :func:`~napari_skinps.interreflection.correct_interreflection` end to end (gradients
+realistic spreads. Timed: :func:`~napari_skinps.interreflection.correction.correct_interreflection` end to end (gradients
 in, corrected height out, including integrating the red and the corrected field with DCT), and, for the
 gradient spread, the gradient-space optimisation alone (``timings_s["correction"]`` minus its integration);
 and the calibration of the segmentation weight against a reference on our grid (21 weights, given labels).
@@ -23,9 +23,9 @@ from scipy import ndimage
 
 from bench_integration import timed  # same folder: median/best of repeats after a warm-up
 
-from napari_skinps.interreflection import correct_interreflection
-from napari_skinps.interreflection_calibration import calibrate_weight
-from napari_skinps.rendering import SkinSampleSettings, skin_surface_for
+from napari_skinps.interreflection.correction import correct_interreflection
+from napari_skinps.interreflection.weight_calibration import calibrate_weight
+from napari_skinps.synthetic.rendering import SkinSampleSettings, skin_surface_for
 
 PS = 0.065
 TARGET_S = 0.15

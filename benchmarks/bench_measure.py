@@ -2,7 +2,7 @@
 segmentation + wrinkle metrics). Writes benchmarks/results/measure.md.
 
 Run: ``.venv/bin/python benchmarks/bench_measure.py [--repeat 3]``. Each stage is timed on its own (best of
-``--repeat``) and the whole :func:`napari_skinps.measurement.measure` call end to end.
+``--repeat``) and the whole :func:`napari_skinps.roughness.measurement.measure` call end to end.
 """
 
 from __future__ import annotations
@@ -15,13 +15,13 @@ from pathlib import Path
 
 import numpy as np
 
-from napari_skinps.filters import areal_filter, remove_form
-from napari_skinps.fractal import fractal_dimension
-from napari_skinps.measurement import MeasurementSettings, measure
-from napari_skinps.rendering import SkinSampleSettings, skin_surface_for
-from napari_skinps.roughness_areal import AREAL_FAMILIES, areal_parameters
-from napari_skinps.segmentation import segment_wrinkles
-from napari_skinps.wrinkles import measure_wrinkles
+from napari_skinps.roughness.filters import areal_filter, remove_form
+from napari_skinps.roughness.fractal import fractal_dimension
+from napari_skinps.roughness.measurement import MeasurementSettings, measure
+from napari_skinps.synthetic.rendering import SkinSampleSettings, skin_surface_for
+from napari_skinps.roughness.areal import AREAL_FAMILIES, areal_parameters
+from napari_skinps.wrinkles.segmentation import segment_wrinkles
+from napari_skinps.wrinkles.metrics import measure_wrinkles
 
 from _results import write_results  # benchmarks/_results.py (this folder is on sys.path)
 

@@ -22,8 +22,8 @@ import cv2
 import numpy as np
 
 from napari_skinps import __version__
-from napari_skinps.pipeline import reconstruct
-from napari_skinps.sample import SAMPLE_PATH, load_sample
+from napari_skinps.reconstruction.pipeline import reconstruct
+from napari_skinps.synthetic.sample import SAMPLE_PATH, load_sample
 
 RGB = ("red", "green", "blue")
 

@@ -19,8 +19,8 @@ from pathlib import Path
 
 import numpy as np
 
-from napari_skinps.profiles import profile_roughness, sample_profile
-from napari_skinps.rendering import SkinSampleSettings, skin_surface_for
+from napari_skinps.roughness.profiles import profile_roughness, sample_profile
+from napari_skinps.synthetic.rendering import SkinSampleSettings, skin_surface_for
 
 from _results import write_results  # benchmarks/_results.py (this folder is on sys.path)
 

@@ -19,12 +19,12 @@ import statistics
 import time
 from pathlib import Path
 
-from napari_skinps.io import atomic_write
-from napari_skinps.polarisation import separate_acquisition
+from napari_skinps.io.native import atomic_write
+from napari_skinps.polarisation.separation import separate_acquisition
 from napari_skinps.reflectance import TorranceSparrowParams
-from napari_skinps.rendering import SkinSampleSettings, light_ring, skin_surface_for
-from napari_skinps.rendering_polarised import render_polarised, specular_polarisation
-from napari_skinps.specular_shape import shape_from_specular
+from napari_skinps.synthetic.rendering import SkinSampleSettings, light_ring, skin_surface_for
+from napari_skinps.synthetic.rendering_polarised import render_polarised, specular_polarisation
+from napari_skinps.polarisation.specular_shape import shape_from_specular
 
 TARGET_S = 1.0  # issue 7: 1000 × 1000 px, 4 lights
 

@@ -18,8 +18,8 @@ from pathlib import Path
 
 import numpy as np
 
-from napari_skinps.reference_validation import simulate_reference, validate_against_reference
-from napari_skinps.rendering import SkinSampleSettings, skin_surface_for
+from napari_skinps.validation.reference import simulate_reference, validate_against_reference
+from napari_skinps.synthetic.rendering import SkinSampleSettings, skin_surface_for
 
 from _results import write_results  # benchmarks/_results.py (this folder is on sys.path)
 

@@ -12,7 +12,7 @@ corrections and reports against the renderer's ground truth:
 * wrinkle depth: per wrinkle, median height of a ring 2–6 px outside its FWHM mask minus the 5th percentile
   inside, on the relief (σ = 2 mm Gaussian form removed) of both the result and the truth; reported as the
   ratio recovered/true (1 = exact, < 1 too shallow) and the mean absolute depth error (µm);
-* the segmentation method with its weight calibrated (:func:`napari_skinps.interreflection_calibration.
+* the segmentation method with its weight calibrated (:func:`napari_skinps.interreflection.weight_calibration.
   calibrate_weight`, truth as the reference) on a separate field, seed ``CALIBRATION_SEED``, never on an
   evaluated one;
 * the same with one subsurface fraction for every channel (the renderer's default until 2026-12-15), a sweep
@@ -21,7 +21,7 @@ corrections and reports against the renderer's ground truth:
 * a physics table: the depth ratio per channel with each light-transport effect switched off in turn.
 
 The segmentation method is run with the renderer's true wrinkle mask (the labels a user would draw) and,
-when :mod:`napari_skinps.segmentation` is available, with its automatic segmentation.
+when :mod:`napari_skinps.wrinkles.segmentation` is available, with its automatic segmentation.
 """
 
 from __future__ import annotations
@@ -34,12 +34,12 @@ from pathlib import Path
 import numpy as np
 from scipy import ndimage
 
-from napari_skinps.interreflection import correct_interreflection, gradients_from_reconstruction
-from napari_skinps.interreflection_calibration import calibrate_weight
-from napari_skinps.pipeline import reconstruct
-from napari_skinps.light_transport import SUBSURFACE_FRACTION
-from napari_skinps.rendering import SkinSampleSettings, SubsurfaceParams, render_skin_sample, skin_surface_for
-from napari_skinps.validation import relief
+from napari_skinps.interreflection.correction import correct_interreflection, gradients_from_reconstruction
+from napari_skinps.interreflection.weight_calibration import calibrate_weight
+from napari_skinps.reconstruction.pipeline import reconstruct
+from napari_skinps.synthetic.light_transport import SUBSURFACE_FRACTION
+from napari_skinps.synthetic.rendering import SkinSampleSettings, SubsurfaceParams, render_skin_sample, skin_surface_for
+from napari_skinps.validation.metrics import relief
 
 CHANNELS = ("red", "green", "blue", "white")
 #: One subsurface fraction for every channel: the renderer's default until 2026-12-15.
@@ -119,7 +119,7 @@ def evaluate_seed(seed, size, ps, methods=METHODS, fractions=None, gradient_nois
         for name, (method, params, labels) in methods.items():
             if labels == "auto":
                 try:
-                    import napari_skinps.segmentation  # noqa: F401
+                    import napari_skinps.wrinkles.segmentation  # noqa: F401
                 except ImportError:
                     continue
             if "weight" in params and params["weight"] is None:

@@ -26,18 +26,18 @@ from pathlib import Path
 import numpy as np
 from scipy import ndimage
 
-from napari_skinps.gradients import normals_to_gradients
-from napari_skinps.integration import integrate
-from napari_skinps.io import atomic_write
-from napari_skinps.photometric_stereo import photometric_stereo
-from napari_skinps.polarisation import separate_acquisition
+from napari_skinps.reconstruction.gradients import normals_to_gradients
+from napari_skinps.reconstruction.integration import integrate
+from napari_skinps.io.native import atomic_write
+from napari_skinps.reconstruction.photometric_stereo import photometric_stereo
+from napari_skinps.polarisation.separation import separate_acquisition
 from napari_skinps.reflectance import TorranceSparrowParams
-from napari_skinps.reflectance_models import PhongParams, WardParams, phong
-from napari_skinps.rendering import SkinSampleSettings, light_ring, skin_surface_for
-from napari_skinps.rendering_polarised import (groove_plane_angles, render_polarised, specular_polarisation,
+from napari_skinps.reflectance import PhongParams, WardParams, phong
+from napari_skinps.synthetic.rendering import SkinSampleSettings, light_ring, skin_surface_for
+from napari_skinps.synthetic.rendering_polarised import (groove_plane_angles, render_polarised, specular_polarisation,
                                                v_groove_height)
-from napari_skinps.specular_shape import shape_from_specular
-from napari_skinps.validation import angular_error_deg
+from napari_skinps.polarisation.specular_shape import shape_from_specular
+from napari_skinps.validation.metrics import angular_error_deg
 
 THESIS = {"lambert": 9.6, "ward": 4.28, "specular": 2.89}
 

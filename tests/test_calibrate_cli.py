@@ -12,11 +12,11 @@ import tifffile
 from test_calibration_scale import checkerboard
 from test_colour_checker import CAMERA, SHAPE, camera_view, rotated
 
-from napari_skinps import colour_checker as cc
-from napari_skinps import io
+from napari_skinps.calibration import colour_checker as cc
+from napari_skinps.io import native as io
 from napari_skinps.acquisition import Acquisition
-from napari_skinps.calibration_file import Calibration, ensure_calibrated, read_calibration, write_calibration
-from napari_skinps.cli import main
+from napari_skinps.calibration.file import Calibration, ensure_calibrated, read_calibration, write_calibration
+from napari_skinps.cli.main import main
 
 
 CORNERS = rotated(8.0)

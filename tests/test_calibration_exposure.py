@@ -8,14 +8,14 @@ import warnings
 import numpy as np
 import pytest
 
-from napari_skinps import colour_checker as cc
-from napari_skinps.calibration_exposure import (
+from napari_skinps.calibration import colour_checker as cc
+from napari_skinps.calibration.exposure import (
     CrosstalkWarning,
     balance_exposures,
     crosstalk_matrix,
     unmix,
 )
-from napari_skinps.calibration_lights import CalibrationError
+from napari_skinps.calibration.lights import CalibrationError
 
 CORNERS = np.array([[20.0, 16.0], [16.0, 176.0], [124.0, 182.0], [128.0, 12.0]])
 #: Relative sensitivity of the red, green, blue channels to their LED (quantum efficiency × filter × LED).

@@ -10,8 +10,8 @@ import pytest
 from analytic import ring_lights, sphere
 
 from napari_skinps.acquisition import Acquisition, AcquisitionMetadata, GroundTruth
-from napari_skinps.calibration_exposure import balance_exposures, crosstalk_matrix, unmix
-from napari_skinps.calibration_file import (
+from napari_skinps.calibration.exposure import balance_exposures, crosstalk_matrix, unmix
+from napari_skinps.calibration.file import (
     Calibration,
     apply_calibration,
     calibration_id,
@@ -19,13 +19,13 @@ from napari_skinps.calibration_file import (
     read_calibration,
     write_calibration,
 )
-from napari_skinps.calibration_flatfield import flat_field
-from napari_skinps.calibration_lights import CalibrationError
-from napari_skinps.calibration_scale import pixel_size_from_ruler
-from napari_skinps.colour_checker import reference_srgb_linear
-from napari_skinps.colour_correction import fit_colour_correction
-from napari_skinps.pipeline import reconstruct
-from napari_skinps.validation import angular_error_deg
+from napari_skinps.calibration.flatfield import flat_field
+from napari_skinps.calibration.lights import CalibrationError
+from napari_skinps.calibration.scale import pixel_size_from_ruler
+from napari_skinps.calibration.colour_checker import reference_srgb_linear
+from napari_skinps.calibration.colour_correction import fit_colour_correction
+from napari_skinps.reconstruction.pipeline import reconstruct
+from napari_skinps.validation.metrics import angular_error_deg
 
 SHAPE = (64, 80)
 LIGHTS = np.vstack([ring_lights(4, 25.0), ring_lights(4, 45.0, 45.0)])
@@ -206,7 +206,7 @@ def test_apply_mismatches(cal):
 
 
 def test_calibrated_reconstruction_records_the_calibration_in_report_json(tmp_path, cal):
-    from napari_skinps.pipeline import write_reconstruction
+    from napari_skinps.reconstruction.pipeline import write_reconstruction
 
     path = write_calibration(cal, tmp_path / "rig.json")
     acq = distorted_sphere()

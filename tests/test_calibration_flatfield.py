@@ -7,10 +7,10 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from napari_skinps.calibration_flatfield import FlatFieldError, correct_flat_field, flat_field
-from napari_skinps.photometric_stereo import photometric_stereo
-from napari_skinps.rendering import SkinSampleSettings, render_skin_sample
-from napari_skinps.validation import angular_error_deg
+from napari_skinps.calibration.flatfield import FlatFieldError, correct_flat_field, flat_field
+from napari_skinps.reconstruction.photometric_stereo import photometric_stereo
+from napari_skinps.synthetic.rendering import SkinSampleSettings, render_skin_sample
+from napari_skinps.validation.metrics import angular_error_deg
 
 SHAPE = (128, 128)
 PIXEL_MM = 0.25  # a 32 mm field

@@ -10,8 +10,8 @@ import numpy as np
 import pytest
 from analytic import ring_lights
 
-from napari_skinps import io
-from napari_skinps.calibration_lights import (
+from napari_skinps.io import native as io
+from napari_skinps.calibration.lights import (
     CalibrationError,
     LightCalibration,
     find_highlight,
@@ -20,8 +20,8 @@ from napari_skinps.calibration_lights import (
     lights_from_chrome_sphere,
     sphere_normals,
 )
-from napari_skinps.photometric_stereo import photometric_stereo
-from napari_skinps.validation import angular_error_deg
+from napari_skinps.reconstruction.photometric_stereo import photometric_stereo
+from napari_skinps.validation.metrics import angular_error_deg
 
 SHAPE = (200, 240)
 CENTRE_RC, RADIUS = (97.3, 121.6), 80.4
@@ -220,7 +220,7 @@ def test_error_shapes():
 
 
 def test_imports_no_gui():
-    code = ("import sys, napari_skinps.calibration_lights; "
+    code = ("import sys, napari_skinps.calibration.lights; "
             "print(sorted({m.split('.')[0] for m in sys.modules} & {'qtpy', 'napari', 'matplotlib'}))")
     res = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
     assert res.returncode == 0 and res.stdout.strip() == "[]", res.stdout + res.stderr

@@ -6,8 +6,8 @@ import cv2
 import numpy as np
 import pytest
 
-from napari_skinps.calibration_lights import CalibrationError
-from napari_skinps.calibration_scale import pixel_size_from_checkerboard, pixel_size_from_ruler
+from napari_skinps.calibration.lights import CalibrationError
+from napari_skinps.calibration.scale import pixel_size_from_checkerboard, pixel_size_from_ruler
 
 
 def checkerboard(squares=(10, 7), square_px=17.3, angle_deg=7.0, shape=(200, 256), *, noise=0.02, seed=0):

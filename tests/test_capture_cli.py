@@ -3,11 +3,11 @@
 import numpy as np
 import pytest
 
-from napari_skinps import pipeline
-from napari_skinps.calibration_exposure import ExposureBalance
-from napari_skinps.calibration_file import Calibration, write_calibration
-from napari_skinps.calibration_scale import PixelScale
-from napari_skinps.cli import main
+from napari_skinps.reconstruction import pipeline
+from napari_skinps.calibration.exposure import ExposureBalance
+from napari_skinps.calibration.file import Calibration, write_calibration
+from napari_skinps.calibration.scale import PixelScale
+from napari_skinps.cli.main import main
 from napari_skinps.hardware import rig as rig_module
 from napari_skinps.hardware import sequence
 from napari_skinps.hardware.capture_records import IncompleteCaptureError
@@ -136,8 +136,8 @@ def test_polarised_simulated_capture_separates_the_true_specular_light(tmp_path,
     """The rig's motorised analyser (or, without one, the simulated camera's own) is turned for each state with no
     prompt; eq. 5.1 on the capture recovers the renderer's own specular part."""
     from napari_skinps.hardware.camera_sim import SimulatedCamera
-    from napari_skinps.polarisation import separate_acquisition
-    from napari_skinps.rendering import SkinSampleSettings
+    from napari_skinps.polarisation.separation import separate_acquisition
+    from napari_skinps.synthetic.rendering import SkinSampleSettings
 
     _no_operator(monkeypatch)
     if not fitted:

@@ -10,8 +10,8 @@ import numpy as np
 import pytest
 import tifffile
 
-from napari_skinps import io
-from napari_skinps.cli import main
+from napari_skinps.io import native as io
+from napari_skinps.cli.main import main
 
 from analytic import sphere_acquisition
 
@@ -130,7 +130,7 @@ def test_info_and_convert(sphere_file, tmp_path, capsys):
 
 
 def test_console_script_runs():
-    res = subprocess.run([sys.executable, "-m", "napari_skinps.cli", "--version"], capture_output=True, text=True)
+    res = subprocess.run([sys.executable, "-m", "napari_skinps.cli.main", "--version"], capture_output=True, text=True)
     assert res.returncode == 0 and "napari-skinps" in res.stdout
 
 

@@ -8,10 +8,10 @@ import colour
 import numpy as np
 import pytest
 
-from napari_skinps import colour_checker as cc
-from napari_skinps import colour_correction as cor
-from napari_skinps.calibration_flatfield import correct_flat_field, flat_field
-from napari_skinps.colour_checker import ChartError
+from napari_skinps.calibration import colour_checker as cc
+from napari_skinps.calibration import colour_correction as cor
+from napari_skinps.calibration.flatfield import correct_flat_field, flat_field
+from napari_skinps.calibration.colour_checker import ChartError
 
 SHAPE = (192, 256)
 #: A chart under a clear perspective (corners row, col: top-left, top-right, bottom-right, bottom-left).

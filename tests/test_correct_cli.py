@@ -9,9 +9,9 @@ import numpy as np
 import pytest
 
 from napari_skinps import cli
-from napari_skinps.io import read_height_tiff
-from napari_skinps.pipeline import reconstruct, write_reconstruction
-from napari_skinps.rendering import SkinSampleSettings, render_skin_sample, skin_surface_for
+from napari_skinps.io.native import read_height_tiff
+from napari_skinps.reconstruction.pipeline import reconstruct, write_reconstruction
+from napari_skinps.synthetic.rendering import SkinSampleSettings, render_skin_sample, skin_surface_for
 
 PS = 0.065
 

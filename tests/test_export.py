@@ -10,7 +10,7 @@ import zipfile
 import numpy as np
 import pytest
 
-from napari_skinps.export import (
+from napari_skinps.io.x3p import (
     X3P_NAMESPACE,
     ExportError,
     height_to_mesh,

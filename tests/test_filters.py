@@ -6,7 +6,7 @@ import sys
 import numpy as np
 import pytest
 
-from napari_skinps.filters import (ALPHA, FILTER_KINDS, FilterError, areal_filter, fit_polynomial_form,
+from napari_skinps.roughness.filters import (ALPHA, FILTER_KINDS, FilterError, areal_filter, fit_polynomial_form,
                                    gaussian_weights, profile_filter, remove_form)
 
 
@@ -177,8 +177,8 @@ def test_all_invalid_and_form_errors():
 
 
 def test_imports_no_gui():
-    code = ("import sys, napari_skinps.filters, napari_skinps.roughness_profile, napari_skinps.roughness_areal, "
-            "napari_skinps.fractal; print(sorted({m.split('.')[0] for m in sys.modules} & "
+    code = ("import sys, napari_skinps.roughness.filters, napari_skinps.roughness.profile, napari_skinps.roughness.areal, "
+            "napari_skinps.roughness.fractal; print(sorted({m.split('.')[0] for m in sys.modules} & "
             "{'qtpy', 'napari', 'matplotlib', 'pyvista', 'PyQt5', 'PySide6'}))")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout
     assert out.strip() == "[]"

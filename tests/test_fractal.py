@@ -3,8 +3,8 @@
 import numpy as np
 import pytest
 
-from napari_skinps.fractal import FRACTAL_METHODS, FractalResult, fractal_dimension
-from napari_skinps.roughness import RoughnessError
+from napari_skinps.roughness.fractal import FRACTAL_METHODS, FractalResult, fractal_dimension
+from napari_skinps.roughness.result import RoughnessError
 
 DX = 0.01  # mm
 

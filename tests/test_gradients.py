@@ -1,4 +1,4 @@
-"""Normals ↔ gradients (``napari_skinps.gradients``): frame convention, slope clipping, no floating-point warnings."""
+"""Normals ↔ gradients (``napari_skinps.reconstruction.gradients``): frame convention, slope clipping, no floating-point warnings."""
 
 from __future__ import annotations
 
@@ -8,9 +8,9 @@ import numpy as np
 import pytest
 from analytic import sphere
 
-from napari_skinps import photometric_stereo as ps
-from napari_skinps.gradients import GradientError, gradients_to_normals, normals_to_gradients
-from napari_skinps.photometric_stereo import NormalMap
+from napari_skinps.reconstruction import photometric_stereo as ps
+from napari_skinps.reconstruction.gradients import GradientError, gradients_to_normals, normals_to_gradients
+from napari_skinps.reconstruction.photometric_stereo import NormalMap
 
 
 def test_gradients_of_a_sphere_and_back():

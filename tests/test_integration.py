@@ -1,4 +1,4 @@
-"""Tests for napari_skinps.integration: analytic surfaces with analytic gradients, frame/sign, masks, errors.
+"""Tests for napari_skinps.reconstruction.integration: analytic surfaces with analytic gradients, frame/sign, masks, errors.
 
 Frame: x = column index (right), y up (row index decreasing); p = dz/dx, q = dz/dy = -dz/drow.
 Accuracy is the RMS height error after piston (mean) removal divided by the true height range over the mask.
@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 from scipy import ndimage
 
-from napari_skinps.integration import INTEGRATORS, IntegrationError, integrate
+from napari_skinps.reconstruction.integration import INTEGRATORS, IntegrationError, integrate
 
 METHODS = ("dct", "fft", "lsq")
 

@@ -5,13 +5,13 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from napari_skinps.integration import integrate
-from napari_skinps.gradient_spread import _curl, _curl_adjoint
-from napari_skinps.interreflection import (CORRECTION_METHODS, GradientSpreadParams, InterreflectionError,
+from napari_skinps.reconstruction.integration import integrate
+from napari_skinps.interreflection.gradient_spread import _curl, _curl_adjoint
+from napari_skinps.interreflection.correction import (CORRECTION_METHODS, GradientSpreadParams, InterreflectionError,
                                            correct_interreflection, gradients_from_normals,
                                            gradients_from_reconstruction, grow_wrinkle_mask,
                                            integrability_residual)
-from napari_skinps.rendering import SkinSampleSettings, render_skin_sample, skin_surface_for
+from napari_skinps.synthetic.rendering import SkinSampleSettings, render_skin_sample, skin_surface_for
 
 PS = 0.065
 RGB = ("red", "green", "blue")
@@ -195,7 +195,7 @@ def rendered():
     import importlib.util
     from pathlib import Path
 
-    from napari_skinps.pipeline import reconstruct
+    from napari_skinps.reconstruction.pipeline import reconstruct
 
     spec = importlib.util.spec_from_file_location(
         "evaluate_interreflection", Path(__file__).parents[1] / "scripts" / "evaluate_interreflection.py")

@@ -11,12 +11,12 @@ import numpy as np
 import pytest
 
 from napari_skinps import cli
-from napari_skinps.interreflection import InterreflectionError, correct_interreflection, gradients_from_reconstruction
-from napari_skinps.interreflection_calibration import calibrate_weight, read_calibrated_params, register_reference
-from napari_skinps.io import write_height_tiff
-from napari_skinps.pipeline import reconstruct, write_reconstruction
-from napari_skinps.reference_validation import simulate_reference
-from napari_skinps.rendering import SkinSampleSettings, render_skin_sample, skin_surface_for
+from napari_skinps.interreflection.correction import InterreflectionError, correct_interreflection, gradients_from_reconstruction
+from napari_skinps.interreflection.weight_calibration import calibrate_weight, read_calibrated_params, register_reference
+from napari_skinps.io.native import write_height_tiff
+from napari_skinps.reconstruction.pipeline import reconstruct, write_reconstruction
+from napari_skinps.validation.reference import simulate_reference
+from napari_skinps.synthetic.rendering import SkinSampleSettings, render_skin_sample, skin_surface_for
 
 PS = 0.065
 RGB = ("red", "green", "blue")

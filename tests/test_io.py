@@ -6,7 +6,7 @@ import cv2
 import numpy as np
 import pytest
 
-from napari_skinps import io
+from napari_skinps.io import native as io
 from napari_skinps.acquisition import AcquisitionError, AcquisitionMetadata
 
 from analytic import ring_lights, sphere_acquisition

@@ -11,7 +11,7 @@ import pytest
 
 from analytic import sphere, sphere_acquisition
 from napari_skinps.acquisition import GREY_WEIGHTS
-from napari_skinps.layers import (ACQUISITION_KEY, KIND_KEY, acquisition_layers, albedo_to_rgb,
+from napari_skinps._napari.layers import (ACQUISITION_KEY, KIND_KEY, acquisition_layers, albedo_to_rgb,
                                   auto_z_exaggeration, height_surface, main_channel, normals_to_rgb,
                                   reconstruction_layers)
 
@@ -38,7 +38,7 @@ def _by_name(tuples):
 
 
 def test_layers_module_imports_neither_napari_nor_qt():
-    code = "import napari_skinps.layers, sys; print(any(m.split('.')[0] in ('napari', 'qtpy', 'PyQt6') " \
+    code = "import napari_skinps._napari.layers, sys; print(any(m.split('.')[0] in ('napari', 'qtpy', 'PyQt6') " \
            "for m in sys.modules))"
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     assert out.stdout.strip() == "False"
@@ -166,7 +166,7 @@ def test_main_channel_and_auto_exaggeration():
 
 
 def test_rgb_to_normals_inverts_the_display_image():
-    from napari_skinps.layers import normals_to_rgb, rgb_to_normals
+    from napari_skinps._napari.layers import normals_to_rgb, rgb_to_normals
 
     rng = np.random.default_rng(0)
     n = rng.normal(size=(20, 30, 3)).astype(np.float32)

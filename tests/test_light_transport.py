@@ -1,15 +1,15 @@
-"""Tests of the light-transport building blocks (napari_skinps.light_transport): cast shadows, Lambertian
-interreflection, subsurface scattering, alone and as composed by napari_skinps.rendering.render_height_field."""
+"""Tests of the light-transport building blocks (napari_skinps.synthetic.light_transport): cast shadows, Lambertian
+interreflection, subsurface scattering, alone and as composed by napari_skinps.synthetic.rendering.render_height_field."""
 
 import numpy as np
 import pytest
 
-import napari_skinps.light_transport as light_transport
-import napari_skinps.rendering as rendering
-from napari_skinps.light_transport import (InterreflectionParams, SubsurfaceParams, cast_shadows,
+import napari_skinps.synthetic.light_transport as light_transport
+import napari_skinps.synthetic.rendering as rendering
+from napari_skinps.synthetic.light_transport import (InterreflectionParams, SubsurfaceParams, cast_shadows,
                                            interreflection_irradiance, subsurface_kernel)
-from napari_skinps.rendering import DEFAULT_ALBEDO, light_ring, render_height_field
-from napari_skinps.skin_surface import skin_height_field
+from napari_skinps.synthetic.rendering import DEFAULT_ALBEDO, light_ring, render_height_field
+from napari_skinps.synthetic.skin_surface import skin_height_field
 
 OFF = dict(shadows=False, interreflection=False, subsurface=False, specular=False, noise=False, bit_depth=None)
 
@@ -206,7 +206,7 @@ def test_subsurface_kernel_normalised_and_mean_radius():
 
 # ----------------------------------------------------------------------------------- re-exports
 def test_rendering_re_exports_light_transport():
-    """``from napari_skinps.rendering import cast_shadows, ...`` keeps working: the same objects."""
+    """``from napari_skinps.synthetic.rendering import cast_shadows, ...`` keeps working: the same objects."""
     for name in light_transport.__all__:
         assert name in rendering.__all__
         assert getattr(rendering, name) is getattr(light_transport, name)

@@ -9,13 +9,13 @@ import pytest
 
 from analytic import sphere_acquisition
 from napari_skinps import cli
-from napari_skinps.commands import measure as measure_cmd
-from napari_skinps.export import read_x3p, write_x3p
-from napari_skinps.io import write_height_tiff
-from napari_skinps.measurement import MeasurementSettings, measure
-from napari_skinps.pipeline import reconstruct, write_reconstruction
-from napari_skinps.results import read_reconstruction
-from napari_skinps.segmentation import SEGMENTATION_METHODS
+from napari_skinps.cli.commands import measure as measure_cmd
+from napari_skinps.io.x3p import read_x3p, write_x3p
+from napari_skinps.io.native import write_height_tiff
+from napari_skinps.roughness.measurement import MeasurementSettings, measure
+from napari_skinps.reconstruction.pipeline import reconstruct, write_reconstruction
+from napari_skinps.io.results import read_reconstruction
+from napari_skinps.wrinkles.segmentation import SEGMENTATION_METHODS
 
 DX = 0.01
 A = 0.01
@@ -47,7 +47,7 @@ def test_height_tiff_with_mm_roi_gives_the_analytic_values(sine_tif, tmp_path, c
 
 
 def test_x3p_input_and_x3p_mesh_outputs(sine_tif, tmp_path):
-    from napari_skinps.io import read_height_tiff
+    from napari_skinps.io.native import read_height_tiff
 
     h, _, _ = read_height_tiff(sine_tif)
     x3p_in = write_x3p(tmp_path / "in.x3p", h, pixel_size_mm=DX, metadata={"subject_id": "S9", "body_site": "cheek"})
@@ -110,7 +110,7 @@ def test_errors_are_one_line_and_nothing_is_written(sine_tif, tmp_path, capsys):
 
 
 def test_a_failing_output_leaves_no_partial_output(sine_tif, tmp_path, monkeypatch, capsys):
-    from napari_skinps import export
+    from napari_skinps.io import x3p as export
 
     def files():
         return sorted(p.name for p in tmp_path.rglob("*"))  # hidden staging folders included

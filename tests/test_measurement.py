@@ -5,10 +5,10 @@ import pytest
 
 from test_fractal import fbm_surface
 
-from napari_skinps.measurement import MeasurementError, MeasurementSettings, measure
-from napari_skinps.rendering import SkinSampleSettings, skin_surface_for
+from napari_skinps.roughness.measurement import MeasurementError, MeasurementSettings, measure
+from napari_skinps.synthetic.rendering import SkinSampleSettings, skin_surface_for
 from napari_skinps.roi import ROI, RoiError, rectangle
-from napari_skinps.roughness_areal import AREAL_PARAMETERS
+from napari_skinps.roughness.areal import AREAL_PARAMETERS
 
 DX = 0.01
 PLAIN = MeasurementSettings(form="none", segmentation="none", fractal_methods=())

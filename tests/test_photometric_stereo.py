@@ -15,13 +15,13 @@ import pytest
 import scipy.io
 
 from napari_skinps.acquisition import Acquisition
-from napari_skinps.photometric_stereo import (
+from napari_skinps.reconstruction.photometric_stereo import (
     PS_METHODS,
     NormalMap,
     PhotometricStereoError,
     photometric_stereo,
 )
-from napari_skinps.validation import angular_error_deg
+from napari_skinps.validation.metrics import angular_error_deg
 
 
 # ---------------------------------------------------------------------------------------------- helpers
@@ -273,7 +273,7 @@ def test_normal_map_checks_shapes():
 
 
 def test_core_modules_do_not_import_qt():
-    code = ("import sys, napari_skinps.photometric_stereo, napari_skinps.gradients, napari_skinps.validation; "
+    code = ("import sys, napari_skinps.reconstruction.photometric_stereo, napari_skinps.reconstruction.gradients, napari_skinps.validation.metrics; "
             "print(any(m.split('.')[0] in ('qtpy', 'PyQt5', 'PyQt6', 'napari') for m in sys.modules))")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     assert out.stdout.strip() == "False"

@@ -4,8 +4,8 @@ import numpy as np
 import pytest
 from scipy import ndimage
 
-from napari_skinps import pipeline
-from napari_skinps.rendering import SkinSampleSettings, render_skin_sample, skin_surface_for
+from napari_skinps.reconstruction import pipeline
+from napari_skinps.synthetic.rendering import SkinSampleSettings, render_skin_sample, skin_surface_for
 
 from analytic import sphere_acquisition
 

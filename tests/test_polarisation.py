@@ -4,9 +4,9 @@ import numpy as np
 import pytest
 
 from napari_skinps.acquisition import Acquisition
-from napari_skinps.polarisation import PolarisationError, polariser_pairs, separate, separate_acquisition
-from napari_skinps.rendering import light_ring, skin_surface_for, SkinSampleSettings
-from napari_skinps.rendering_polarised import render_polarised
+from napari_skinps.polarisation.separation import PolarisationError, polariser_pairs, separate, separate_acquisition
+from napari_skinps.synthetic.rendering import light_ring, skin_surface_for, SkinSampleSettings
+from napari_skinps.synthetic.rendering_polarised import render_polarised
 
 
 @pytest.fixture(scope="module")

@@ -7,9 +7,9 @@ import numpy as np
 import pytest
 
 from napari_skinps import cli
-from napari_skinps.io import read_acquisition, read_height_tiff, write_acquisition
-from napari_skinps.rendering import light_ring, render_height_field
-from napari_skinps.rendering_polarised import render_polarised
+from napari_skinps.io.native import read_acquisition, read_height_tiff, write_acquisition
+from napari_skinps.synthetic.rendering import light_ring, render_height_field
+from napari_skinps.synthetic.rendering_polarised import render_polarised
 
 
 @pytest.fixture(scope="module")
@@ -136,7 +136,7 @@ def test_a_failed_lobe_fit_stops_the_run_and_writes_nothing(tmp_path, capsys):
 def test_roi_forms_row_first_as_measure_and_x_first():
     import argparse
 
-    from napari_skinps.commands.polarisation import _roi
+    from napari_skinps.cli.commands.polarisation import _roi
 
     assert _roi("a=rect:1,2,3,5") == ("a", (2.0, 1.0, 5.0, 3.0)) == _roi("a=2,1,5,3")
     with pytest.raises(argparse.ArgumentTypeError, match="rect:r0,c0,r1,c1"):

@@ -5,8 +5,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from napari_skinps.filters import ALPHA
-from napari_skinps.profiles import ProfileError, profile_components, profile_roughness, sample_profile
+from napari_skinps.roughness.filters import ALPHA
+from napari_skinps.roughness.profiles import ProfileError, profile_components, profile_roughness, sample_profile
 
 PX = 0.05  # mm
 

@@ -1,6 +1,6 @@
 """Real benchmark data through the project's own importers, pipeline and CLI (not hand-built arrays).
 
-DiLiGenT "ball" (96 lights, true normals): :func:`napari_skinps.io.load_diligent` → :func:`pipeline.reconstruct`
+DiLiGenT "ball" (96 lights, true normals): :func:`napari_skinps.io.native.load_diligent` → :func:`pipeline.reconstruct`
 → :func:`pipeline.evaluate`. UW psmImages gray sphere (12 lights, no true normals): :func:`io.load_uw_psm`,
 compared with the sphere fitted to its mask, directly and through ``skinps reconstruct``.
 The estimator alone on hand-loaded DiLiGenT arrays (textbook baseline): ``test_photometric_stereo.py``.
@@ -12,9 +12,11 @@ import cv2
 import numpy as np
 import pytest
 
-from napari_skinps import cli, io, pipeline
-from napari_skinps.photometric_stereo import photometric_stereo
-from napari_skinps.validation import angular_error_deg
+from napari_skinps import cli
+from napari_skinps.io import native as io
+from napari_skinps.reconstruction import pipeline
+from napari_skinps.reconstruction.photometric_stereo import photometric_stereo
+from napari_skinps.validation.metrics import angular_error_deg
 
 CHANNELS = ["red", "green", "blue", "grey"]
 

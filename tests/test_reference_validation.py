@@ -6,12 +6,12 @@ import numpy as np
 import pytest
 from scipy import integrate
 
-from napari_skinps.reference_validation import (ValidationTable, compare_heights, simulate_reference,
+from napari_skinps.validation.reference import (ValidationTable, compare_heights, simulate_reference,
                                                  validate_against_reference)
-from napari_skinps.reference_validation_io import read_manifest, read_markers, read_reference
-from napari_skinps.registration import RegistrationError
-from napari_skinps.rendering import SkinSampleSettings, skin_surface_for
-from napari_skinps.validation import ValidationError
+from napari_skinps.validation.reference_io import read_manifest, read_markers, read_reference
+from napari_skinps.validation.registration import RegistrationError
+from napari_skinps.synthetic.rendering import SkinSampleSettings, skin_surface_for
+from napari_skinps.validation.metrics import ValidationError
 
 PX = 0.02  # reference grid, mm
 N, PERIOD = 128, 32  # 4 full periods across the field
@@ -143,8 +143,8 @@ def test_no_table_on_a_failed_registration(subject):
 
 
 def test_reference_files(tmp_path, subject):
-    from napari_skinps.export import write_x3p
-    from napari_skinps.io import write_height_tiff
+    from napari_skinps.io.x3p import write_x3p
+    from napari_skinps.io.native import write_height_tiff
 
     _, ref, _, rps = subject
     write_height_tiff(tmp_path / "ref.tif", ref, pixel_size_mm=rps)

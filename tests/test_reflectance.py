@@ -1,4 +1,4 @@
-"""Tests of napari_skinps.reflectance: Fresnel, Beckmann, masking, Torrance–Sparrow, Lambert, registry."""
+"""Tests of napari_skinps.reflectance.core: Fresnel, Beckmann, masking, Torrance–Sparrow, Lambert, registry."""
 
 import numpy as np
 import pytest

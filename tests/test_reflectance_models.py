@@ -1,4 +1,4 @@
-"""Tests of napari_skinps.reflectance_models: Phong, Blinn–Phong, Oren–Nayar, Ward (thesis §3.1).
+"""Tests of napari_skinps.reflectance.models: Phong, Blinn–Phong, Oren–Nayar, Ward (thesis §3.1).
 
 Expected values come from the published formulas written out with angles (not vectors) in this file.
 """
@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 
 from napari_skinps import reflectance as rf
-from napari_skinps import reflectance_models as rm
+from napari_skinps import reflectance as rm
 
 NEW_MODELS = ("phong", "blinn_phong", "oren_nayar", "ward", "ward_anisotropic")
 
@@ -376,7 +376,7 @@ def test_function_argument_validation():
     assert rm.WardAnisotropicParams(tangent=[0, 1, 0]).tangent == (0.0, 1.0, 0.0)   # stored as a tuple
 
 
-@pytest.mark.parametrize("first", ["reflectance", "reflectance_models"])
+@pytest.mark.parametrize("first", ["reflectance.core", "reflectance.models"])
 def test_either_import_order_registers_everything_without_gui(first):
     code = (f"import sys, napari_skinps.{first}; from napari_skinps.reflectance import REFLECTANCE_MODELS as R; "
             "print(sorted(R)); print(sorted({m.split('.')[0] for m in sys.modules} & "

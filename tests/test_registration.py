@@ -7,10 +7,10 @@ import json
 import numpy as np
 import pytest
 
-from napari_skinps.reference_validation import simulate_reference
-from napari_skinps.registration import Registration, RegistrationError, register
-from napari_skinps.registration_coarse import coarse_register
-from napari_skinps.rendering import SkinSampleSettings, skin_surface_for
+from napari_skinps.validation.reference import simulate_reference
+from napari_skinps.validation.registration import Registration, RegistrationError, register
+from napari_skinps.validation.registration_coarse import coarse_register
+from napari_skinps.synthetic.rendering import SkinSampleSettings, skin_surface_for
 
 PS, RPS = 0.05, 0.035  # ours 256 px = 12.8 mm; reference 160 × 170 px = 5.6 × 5.95 mm
 RSHAPE = (160, 170)
@@ -113,7 +113,7 @@ def test_resampled_height_matches_reference(skin):
 
 
 def test_auto_falls_back_to_the_sweep(skin, monkeypatch):
-    import napari_skinps.registration_coarse as rc
+    import napari_skinps.validation.registration_coarse as rc
 
     ref, M = primos_like(skin, 60.0)
     monkeypatch.setattr(rc, "_logpolar_angle_scale", lambda *a: (-40.0, 1.0))  # a spectral estimate 100° off
@@ -177,8 +177,8 @@ def test_simulate_reference_is_a_crop_without_transform(skin):
 def test_real_ps_heights_red_onto_green_reference(shared_data):
     """Real data: the UW "buddha" reconstructed in red is registered to a reference made from its own green
     reconstruction (real channel differences, as between PS and a replica), rotated −18°, at 0.07 mm pixels."""
-    from napari_skinps.io import load_uw_psm
-    from napari_skinps.pipeline import reconstruct
+    from napari_skinps.io.native import load_uw_psm
+    from napari_skinps.reconstruction.pipeline import reconstruct
 
     rec = reconstruct(load_uw_psm(shared_data / "uw_psmimages" / "buddha.txt"), channels=["red", "green"])
     px = 0.1  # the UW set has no pixel size: heights in px become mm at an assumed 0.1 mm

@@ -1,4 +1,4 @@
-"""Tests of the synthetic renderer (napari_skinps.rendering) and skin surfaces (napari_skinps.skin_surface).
+"""Tests of the synthetic renderer (napari_skinps.synthetic.rendering) and skin surfaces (napari_skinps.synthetic.skin_surface).
 
 The light-transport effects (shadows, interreflection, subsurface) are tested in tests/test_light_transport.py.
 """
@@ -7,11 +7,11 @@ import numpy as np
 import pytest
 
 from napari_skinps.acquisition import Acquisition
-from napari_skinps.light_transport import InterreflectionParams
+from napari_skinps.synthetic.light_transport import InterreflectionParams
 from napari_skinps.reflectance import TorranceSparrowParams
-from napari_skinps.rendering import (NoiseParams, SkinSampleSettings, light_ring, normals_from_height,
+from napari_skinps.synthetic.rendering import (NoiseParams, SkinSampleSettings, light_ring, normals_from_height,
                                      render_height_field, render_skin_sample)
-from napari_skinps.skin_surface import SkinSurfaceParams, skin_height_field
+from napari_skinps.synthetic.skin_surface import SkinSurfaceParams, skin_height_field
 
 OFF = dict(shadows=False, interreflection=False, subsurface=False, specular=False, noise=False, bit_depth=None)
 

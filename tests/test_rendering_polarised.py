@@ -4,8 +4,8 @@ import numpy as np
 import pytest
 
 from napari_skinps.reflectance import TorranceSparrowParams, fresnel_dielectric
-from napari_skinps.rendering import light_ring, render_height_field
-from napari_skinps.rendering_polarised import render_polarised, specular_polarisation
+from napari_skinps.synthetic.rendering import light_ring, render_height_field
+from napari_skinps.synthetic.rendering_polarised import render_polarised, specular_polarisation
 
 
 def _bumps(n=64, ps=0.05):

@@ -7,9 +7,9 @@ import numpy as np
 import pytest
 
 from napari_skinps import __version__
-from napari_skinps import report as report_mod
-from napari_skinps.measurement import MeasurementSettings, measure
-from napari_skinps.report import SCHEMA, output_paths, report_rows, write_report
+from napari_skinps.io import report as report_mod
+from napari_skinps.roughness.measurement import MeasurementSettings, measure
+from napari_skinps.io.report import SCHEMA, output_paths, report_rows, write_report
 from napari_skinps.roi import read_rois_json, rectangle
 
 DX = 0.01

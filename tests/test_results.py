@@ -4,8 +4,8 @@ import numpy as np
 import pytest
 
 from analytic import sphere_acquisition
-from napari_skinps.pipeline import reconstruct, write_reconstruction
-from napari_skinps.results import ResultsError, read_reconstruction
+from napari_skinps.reconstruction.pipeline import reconstruct, write_reconstruction
+from napari_skinps.io.results import ResultsError, read_reconstruction
 
 
 def test_round_trip(tmp_path):
@@ -34,7 +34,7 @@ def test_errors_name_the_problem(tmp_path):
 
 
 def test_check_output_folder_protects_inputs_and_foreign_folders(tmp_path, monkeypatch):
-    from napari_skinps.results import check_output_folder
+    from napari_skinps.io.output import check_output_folder
 
     (tmp_path / "in.tif").write_text("raw")
     with pytest.raises(ValueError, match="would contain or replace the input"):
@@ -56,7 +56,7 @@ def test_check_output_folder_protects_inputs_and_foreign_folders(tmp_path, monke
 def test_move_into_place_never_loses_the_previous_output(tmp_path, monkeypatch):
     import os
 
-    from napari_skinps.results import move_into_place
+    from napari_skinps.io.output import move_into_place
 
     out, new = tmp_path / "out", tmp_path / ".out.part"
     out.mkdir()

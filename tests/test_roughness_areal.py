@@ -4,8 +4,8 @@ import numpy as np
 import pytest
 from scipy import integrate
 
-from napari_skinps.roughness import RoughnessError, RoughnessResult
-from napari_skinps.roughness_areal import (AREAL_FAMILIES, AREAL_PARAMETERS, Smc, Smr, Vm, Vv,
+from napari_skinps.roughness.result import RoughnessError, RoughnessResult
+from napari_skinps.roughness.areal import (AREAL_FAMILIES, AREAL_PARAMETERS, Smc, Smr, Vm, Vv,
                                            areal_parameters, autocorrelation)
 
 DX = 0.01  # mm

@@ -3,9 +3,9 @@
 import numpy as np
 import pytest
 
-from napari_skinps.filters import profile_filter
-from napari_skinps.roughness import RoughnessError
-from napari_skinps.roughness_profile import (ISO4288_RA_TABLE, PROFILE_PARAMETERS, iso4288_cutoff,
+from napari_skinps.roughness.filters import profile_filter
+from napari_skinps.roughness.result import RoughnessError
+from napari_skinps.roughness.profile import (ISO4288_RA_TABLE, PROFILE_PARAMETERS, iso4288_cutoff,
                                              profile_parameters, select_cutoff_iso4288)
 
 A, LAM, DX, LR = 0.02, 0.1, 0.0005, 0.8  # mm; 200 samples per period, 8 periods per sampling length

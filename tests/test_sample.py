@@ -2,8 +2,8 @@
 
 import numpy as np
 
-from napari_skinps.rendering import SkinSampleSettings, render_skin_sample
-from napari_skinps.sample import SAMPLE_PATH, load_sample
+from napari_skinps.synthetic.rendering import SkinSampleSettings, render_skin_sample
+from napari_skinps.synthetic.sample import SAMPLE_PATH, load_sample
 
 
 def test_bundled_sample_matches_the_renderer():

@@ -6,12 +6,12 @@ import numpy as np
 import pytest
 from grooves import groove
 
-from napari_skinps.pipeline import reconstruct
-from napari_skinps.rendering import SkinSampleSettings, render_skin_sample, skin_surface_for
-from napari_skinps.segmentation import (SEGMENTATION_METHODS, SegmentationError, SegmentationParams,
+from napari_skinps.reconstruction.pipeline import reconstruct
+from napari_skinps.synthetic.rendering import SkinSampleSettings, render_skin_sample, skin_surface_for
+from napari_skinps.wrinkles.segmentation import (SEGMENTATION_METHODS, SegmentationError, SegmentationParams,
                                         segment_wrinkles, valley_depth, wrinkle_mask)
-from napari_skinps.skin_surface import SkinSurfaceParams
-from napari_skinps.wrinkles import measure_wrinkles
+from napari_skinps.synthetic.skin_surface import SkinSurfaceParams
+from napari_skinps.wrinkles.metrics import measure_wrinkles
 
 DX = 0.05
 METHODS = list(SEGMENTATION_METHODS)

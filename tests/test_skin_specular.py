@@ -3,11 +3,11 @@
 import numpy as np
 import pytest
 
-from napari_skinps.polarisation import separate_acquisition
+from napari_skinps.polarisation.separation import separate_acquisition
 from napari_skinps.reflectance import TorranceSparrowParams
-from napari_skinps.rendering import light_ring
-from napari_skinps.rendering_polarised import render_polarised, specular_polarisation
-from napari_skinps.skin_specular import (BUILTIN_SPECULAR_TABLE, SKIN_SPECULAR_DEFAULT, SpecularTable,
+from napari_skinps.synthetic.rendering import light_ring
+from napari_skinps.synthetic.rendering_polarised import render_polarised, specular_polarisation
+from napari_skinps.polarisation.skin_specular import (BUILTIN_SPECULAR_TABLE, SKIN_SPECULAR_DEFAULT, SpecularTable,
                                          SpecularTableRow, fit_torrance_sparrow, read_specular_table,
                                          skin_specular_params, specular_table_from_fits, write_specular_table)
 
@@ -121,7 +121,7 @@ def test_fit_is_independent_of_the_image_units():
 
 
 def test_fit_reports_failure_when_the_lobe_explains_nothing_or_m_is_not_identifiable():
-    from napari_skinps.skin_specular import specular_lobe
+    from napari_skinps.polarisation.skin_specular import specular_lobe
 
     noise = np.random.default_rng(0).random((4, 32, 32))
     fit = fit_torrance_sparrow(noise, light_ring(4, 40, 45))            # no lobe at all: R² ≈ 0

@@ -4,15 +4,15 @@ import numpy as np
 import pytest
 from analytic import sphere
 
-from napari_skinps.photometric_stereo import photometric_stereo
-from napari_skinps.polarisation import separate_acquisition
+from napari_skinps.reconstruction.photometric_stereo import photometric_stereo
+from napari_skinps.polarisation.separation import separate_acquisition
 from napari_skinps.reflectance import TorranceSparrowParams
-from napari_skinps.reflectance_models import PhongParams, WardParams, phong
-from napari_skinps.rendering import light_ring
-from napari_skinps.rendering_polarised import (groove_plane_angles, render_polarised, specular_polarisation,
+from napari_skinps.reflectance import PhongParams, WardParams, phong
+from napari_skinps.synthetic.rendering import light_ring
+from napari_skinps.synthetic.rendering_polarised import (groove_plane_angles, render_polarised, specular_polarisation,
                                                v_groove_height)
-from napari_skinps.specular_shape import search_space, shape_from_specular, specular_height
-from napari_skinps.validation import angular_error_deg
+from napari_skinps.polarisation.specular_shape import search_space, shape_from_specular, specular_height
+from napari_skinps.validation.metrics import angular_error_deg
 
 PS, HALF = 0.02, 0.9
 
@@ -154,9 +154,9 @@ def test_fit_scale_on_the_phong_sphere():
 def test_specular_relief_keeps_more_fine_detail_on_wrinkled_skin():
     from scipy import ndimage
 
-    from napari_skinps.gradients import normals_to_gradients
-    from napari_skinps.integration import integrate
-    from napari_skinps.rendering import SkinSampleSettings, skin_surface_for
+    from napari_skinps.reconstruction.gradients import normals_to_gradients
+    from napari_skinps.reconstruction.integration import integrate
+    from napari_skinps.synthetic.rendering import SkinSampleSettings, skin_surface_for
 
     ps = 0.065
     h = skin_surface_for(SkinSampleSettings(shape=(128, 128), pixel_size_mm=ps, seed=0)).height_mm
@@ -182,7 +182,7 @@ def test_specular_relief_keeps_more_fine_detail_on_wrinkled_skin():
 
 
 def test_tabulated_model_matches_the_model():
-    from napari_skinps._specular_table import Table, uv_normals
+    from napari_skinps.polarisation._lookup import Table, uv_normals
     from napari_skinps.reflectance import VIEW_DIR, reflectance_model
 
     L = light_ring(4, 40, 45)

@@ -4,8 +4,8 @@ changes, a scalar fraction is the same value in every channel, and the default i
 import numpy as np
 import pytest
 
-from napari_skinps.light_transport import SUBSURFACE_FRACTION, SubsurfaceParams, subsurface_scatter
-from napari_skinps.rendering import SkinSampleSettings, render_skin_sample, skin_surface_for
+from napari_skinps.synthetic.light_transport import SUBSURFACE_FRACTION, SubsurfaceParams, subsurface_scatter
+from napari_skinps.synthetic.rendering import SkinSampleSettings, render_skin_sample, skin_surface_for
 
 SMALL = dict(shape=(96, 96), pixel_size_mm=0.065, seed=3, bit_depth=None, noise=False)
 

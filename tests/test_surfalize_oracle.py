@@ -15,8 +15,8 @@ from scipy import ndimage
 surfalize = pytest.importorskip("surfalize")
 from surfalize import Surface  # noqa: E402
 
-from napari_skinps.export import write_x3p  # noqa: E402
-from napari_skinps.roughness_areal import areal_parameters  # noqa: E402
+from napari_skinps.io.x3p import write_x3p  # noqa: E402
+from napari_skinps.roughness.areal import areal_parameters  # noqa: E402
 
 DX = 0.01  # mm
 UM = 1000.0  # mm -> µm

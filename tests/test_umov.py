@@ -5,11 +5,11 @@ import csv
 import numpy as np
 import pytest
 
-from napari_skinps.polarisation import separate_acquisition
+from napari_skinps.polarisation.separation import separate_acquisition
 from napari_skinps.reflectance import TorranceSparrowParams, torrance_sparrow
-from napari_skinps.rendering import light_ring
-from napari_skinps.rendering_polarised import render_polarised, specular_polarisation
-from napari_skinps.umov import dop_table, umov_fit, write_dop_table
+from napari_skinps.synthetic.rendering import light_ring
+from napari_skinps.synthetic.rendering_polarised import render_polarised, specular_polarisation
+from napari_skinps.polarisation.umov import dop_table, umov_fit, write_dop_table
 
 TS = TorranceSparrowParams(rho_s=0.5, m=0.3)
 L = light_ring(4, 40, 45)

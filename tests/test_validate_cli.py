@@ -9,10 +9,10 @@ import numpy as np
 import pytest
 
 from napari_skinps import cli
-from napari_skinps.io import read_height_tiff, write_height_tiff
-from napari_skinps.pipeline import reconstruct, write_reconstruction
-from napari_skinps.reference_validation import simulate_reference
-from napari_skinps.rendering import SkinSampleSettings, render_skin_sample
+from napari_skinps.io.native import read_height_tiff, write_height_tiff
+from napari_skinps.reconstruction.pipeline import reconstruct, write_reconstruction
+from napari_skinps.validation.reference import simulate_reference
+from napari_skinps.synthetic.rendering import SkinSampleSettings, render_skin_sample
 
 PS, RPS = 0.05, 0.035
 

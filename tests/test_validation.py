@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from napari_skinps.validation import (
+from napari_skinps.validation.metrics import (
     HEIGHT_REMOVALS,
     AngularErrorSummary,
     ValidationError,

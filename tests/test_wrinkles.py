@@ -6,10 +6,10 @@ import numpy as np
 import pytest
 from grooves import fwhm_volume, groove
 
-from napari_skinps.rendering import SkinSampleSettings, skin_surface_for
-from napari_skinps.segmentation import SegmentationError
-from napari_skinps.skin_surface import SkinSurfaceParams
-from napari_skinps.wrinkles import WRINKLE_COLUMNS, measure_wrinkles, wrinkle_depth
+from napari_skinps.synthetic.rendering import SkinSampleSettings, skin_surface_for
+from napari_skinps.wrinkles.segmentation import SegmentationError
+from napari_skinps.synthetic.skin_surface import SkinSurfaceParams
+from napari_skinps.wrinkles.metrics import WRINKLE_COLUMNS, measure_wrinkles, wrinkle_depth
 
 DX = 0.05
 DEPTH, FWHM, LENGTH = 0.1, 0.6, 10.0

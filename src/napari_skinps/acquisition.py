@@ -21,6 +21,8 @@ from typing import Any
 
 import numpy as np
 
+from .errors import SkinpsError
+
 __all__ = [
     "CHANNELS",
     "POLARISER_STATES",
@@ -42,7 +44,7 @@ POLARISER_STATES = ("none", "parallel", "crossed")
 _SUPPORTED_DTYPES = (np.uint8, np.uint16, np.float32, np.float64)
 
 
-class AcquisitionError(ValueError):
+class AcquisitionError(SkinpsError, ValueError):
     """An acquisition (or a file holding one) is invalid; the message names the field and the problem."""
 
 

@@ -6,16 +6,16 @@ contributions:
   commands:
     - id: napari-skinps.get_reader
       title: Open a photometric-stereo acquisition (.skinps.tif, DiLiGenT folder, UW list file)
-      python_name: napari_skinps._reader:get_reader
+      python_name: napari_skinps._napari.reader:get_reader
     - id: napari-skinps.write_acquisition
       title: Save an acquisition as .skinps.tif
-      python_name: napari_skinps._writer:write_acquisition
+      python_name: napari_skinps._napari.writer:write_acquisition
     - id: napari-skinps.write_height
       title: Save a height map as float32 TIFF
-      python_name: napari_skinps._writer:write_height
+      python_name: napari_skinps._napari.writer:write_height
     - id: napari-skinps.sample_skin_forehead
       title: Load the synthetic forehead skin patch
-      python_name: napari_skinps._sample_data:skin_forehead
+      python_name: napari_skinps._napari.sample_data:skin_forehead
     - id: napari-skinps.reconstruction_widget
       title: Photometric-stereo reconstruction dock
       python_name: napari_skinps._widgets.reconstruction:ReconstructionWidget

@@ -36,6 +36,8 @@ from pathlib import Path
 
 import numpy as np
 
+from .errors import SkinpsError
+
 __all__ = ["ROI", "ROI_KINDS", "RoiError", "RoiMask", "parse_roi_spec", "read_rois_json", "rectangle",
            "roi_mask", "rois_from_shapes"]
 
@@ -43,7 +45,7 @@ __all__ = ["ROI", "ROI_KINDS", "RoiError", "RoiMask", "parse_roi_spec", "read_ro
 ROI_KINDS = {"rectangle": 4, "polygon": 3}
 
 
-class RoiError(ValueError):
+class RoiError(SkinpsError, ValueError):
     """Invalid, empty or out-of-map ROI; the message names the ROI and what is wrong."""
 
 
@@ -253,7 +255,7 @@ def read_rois_json(path: str | os.PathLike, *, pixel_size_mm: float | None) -> l
 
     Each entry has ``vertices_mm`` (needs ``pixel_size_mm``) or ``vertices_px``; ``kind`` defaults to
     ``"polygon"``. A top-level list of such entries and the ``rois`` list of a measurement report JSON
-    (:mod:`napari_skinps.report`) are accepted too, so a report's ROIs can be re-applied to another map.
+    (:mod:`napari_skinps.io.report`) are accepted too, so a report's ROIs can be re-applied to another map.
     """
     path = Path(path)
     try:

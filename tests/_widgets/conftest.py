@@ -12,7 +12,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))  # widget_helpers.py
 
 from analytic import ring_lights, sphere, sphere_acquisition  # noqa: E402
 
-from napari_skinps.io import write_acquisition  # noqa: E402
+from napari_skinps.io.native import write_acquisition  # noqa: E402
 
 from widget_helpers import PIXEL_SIZE_MM, SHAPE  # noqa: E402
 

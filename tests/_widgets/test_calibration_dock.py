@@ -18,15 +18,15 @@ from test_calibration_lights import PS_MAX_RADIUS  # noqa: E402
 from test_calibration_scale import checkerboard  # noqa: E402
 from test_colour_checker import CAMERA, PERSPECTIVE, SHAPE, camera_view, rotated  # noqa: E402
 
-from napari_skinps import colour_checker as cc  # noqa: E402
-from napari_skinps import io  # noqa: E402
+from napari_skinps.calibration import colour_checker as cc  # noqa: E402
+from napari_skinps.io import native as io  # noqa: E402
 from napari_skinps._widgets.calibration import CalibrationWidget  # noqa: E402
 from napari_skinps.acquisition import Acquisition  # noqa: E402
-from napari_skinps.calibration_file import read_calibration  # noqa: E402
-from napari_skinps.calibration_lights import fit_sphere_mask, sphere_normals  # noqa: E402
-from napari_skinps.layers import acquisition_layers  # noqa: E402
-from napari_skinps.photometric_stereo import photometric_stereo  # noqa: E402
-from napari_skinps.validation import angular_error_deg  # noqa: E402
+from napari_skinps.calibration.file import read_calibration  # noqa: E402
+from napari_skinps.calibration.lights import fit_sphere_mask, sphere_normals  # noqa: E402
+from napari_skinps._napari.layers import acquisition_layers  # noqa: E402
+from napari_skinps.reconstruction.photometric_stereo import photometric_stereo  # noqa: E402
+from napari_skinps.validation.metrics import angular_error_deg  # noqa: E402
 
 TIMEOUT_MS = 60_000
 

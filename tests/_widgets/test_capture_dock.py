@@ -9,11 +9,11 @@ from widget_helpers import nonblank
 
 from napari_skinps._widgets.capture import PREVIEW_LAYER, CaptureWidget
 from napari_skinps._widgets.reconstruction import ReconstructionWidget
-from napari_skinps.calibration_exposure import ExposureBalance
-from napari_skinps.calibration_file import Calibration, write_calibration
+from napari_skinps.calibration.exposure import ExposureBalance
+from napari_skinps.calibration.file import Calibration, write_calibration
 from napari_skinps.hardware.sequence import capture_info, read_capture
-from napari_skinps.layers import ACQUISITION_KEY
-from napari_skinps.rendering import SkinSampleSettings
+from napari_skinps._napari.layers import ACQUISITION_KEY
+from napari_skinps.synthetic.rendering import SkinSampleSettings
 
 TIMEOUT_MS = 30_000
 SETTINGS = SkinSampleSettings(shape=(64, 64))

@@ -8,9 +8,9 @@ from qtpy.QtCore import Qt
 from widget_helpers import nonblank
 
 from napari_skinps._widgets.interreflection import InterreflectionWidget
-from napari_skinps.layers import reconstruction_layers
-from napari_skinps.pipeline import reconstruct
-from napari_skinps.rendering import SkinSampleSettings, render_skin_sample, skin_surface_for
+from napari_skinps._napari.layers import reconstruction_layers
+from napari_skinps.reconstruction.pipeline import reconstruct
+from napari_skinps.synthetic.rendering import SkinSampleSettings, render_skin_sample, skin_surface_for
 
 PS = 0.065
 TIMEOUT_MS = 60_000
@@ -104,7 +104,7 @@ def test_segmentation_with_labels_layer_and_missing_channel(make_napari_viewer, 
 
 
 def test_calibrate_w_against_a_reference_layer_then_run(make_napari_viewer, qtbot, skin):
-    from napari_skinps.reference_validation import simulate_reference
+    from napari_skinps.validation.reference import simulate_reference
 
     surf, rec = skin
     viewer, dock = _viewer_with(make_napari_viewer, rec)

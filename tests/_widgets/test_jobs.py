@@ -8,7 +8,7 @@ import sys
 import numpy as np
 
 from napari_skinps._widgets._jobs import load_job, reconstruct_job
-from napari_skinps.pipeline import summary_text
+from napari_skinps.reconstruction.pipeline import summary_text
 
 
 def test_jobs_module_imports_neither_qt_nor_napari():

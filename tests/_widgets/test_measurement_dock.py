@@ -11,10 +11,10 @@ from qtpy.QtCore import Qt
 from widget_helpers import nonblank
 
 from napari_skinps._widgets.measurement import MeasurementWidget
-from napari_skinps.measurement import measure
-from napari_skinps.rendering import SkinSampleSettings, skin_surface_for
+from napari_skinps.roughness.measurement import measure
+from napari_skinps.synthetic.rendering import SkinSampleSettings, skin_surface_for
 from napari_skinps.roi import ROI
-from napari_skinps.segmentation import segment_wrinkles
+from napari_skinps.wrinkles.segmentation import segment_wrinkles
 
 PX = 0.2  # mm
 SHAPE = (192, 192)
@@ -200,9 +200,9 @@ def test_reconstructed_sample_feeds_both_docks(make_napari_viewer, qtbot, tmp_pa
     """Render → photometric stereo → the reconstruction's layers → wrinkles and profiles of its output."""
     from napari_skinps._widgets._layer_update import add_or_update_layers
     from napari_skinps._widgets.profiles import DEBOUNCE_MS, ProfilesWidget
-    from napari_skinps.layers import acquisition_layers, reconstruction_layers
-    from napari_skinps.pipeline import reconstruct
-    from napari_skinps.rendering import render_skin_sample
+    from napari_skinps._napari.layers import acquisition_layers, reconstruction_layers
+    from napari_skinps.reconstruction.pipeline import reconstruct
+    from napari_skinps.synthetic.rendering import render_skin_sample
 
     settings = SkinSampleSettings(shape=(128, 128), pixel_size_mm=PX, seed=1)
     truth = skin_surface_for(settings)

@@ -8,10 +8,10 @@ from qtpy.QtCore import Qt
 from widget_helpers import nonblank
 
 from napari_skinps._widgets.polarisation import PolarisationWidget, roi_masks
-from napari_skinps.layers import acquisition_layers
-from napari_skinps.rendering import light_ring
-from napari_skinps.rendering_polarised import render_polarised
-from napari_skinps.umov import dop_table
+from napari_skinps._napari.layers import acquisition_layers
+from napari_skinps.synthetic.rendering import light_ring
+from napari_skinps.synthetic.rendering_polarised import render_polarised
+from napari_skinps.polarisation.umov import dop_table
 
 PS = 0.05
 TIMEOUT_MS = 60_000
@@ -69,7 +69,7 @@ def test_separate_table_and_shape(make_napari_viewer, qtbot, render):
 
 def test_lobe_from_a_fit_and_from_a_specular_table(make_napari_viewer, qtbot, render, tmp_path):
     from napari_skinps.reflectance import TorranceSparrowParams
-    from napari_skinps.skin_specular import specular_table_from_fits, write_specular_table
+    from napari_skinps.polarisation.skin_specular import specular_table_from_fits, write_specular_table
 
     viewer = make_napari_viewer(show=True)
     for data, kwargs, kind in acquisition_layers(render.acquisition, name="pol"):

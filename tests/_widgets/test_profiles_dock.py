@@ -8,7 +8,7 @@ from qtpy.QtCore import Qt
 from widget_helpers import nonblank
 
 from napari_skinps._widgets.profiles import DEBOUNCE_MS, ProfilesWidget
-from napari_skinps.rendering import SkinSampleSettings, skin_surface_for
+from napari_skinps.synthetic.rendering import SkinSampleSettings, skin_surface_for
 
 PX = 0.2  # mm
 SHAPE = (96, 160)

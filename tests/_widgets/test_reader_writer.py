@@ -8,10 +8,10 @@ import numpy as np
 import pytest
 import tifffile
 
-from napari_skinps._reader import display_name, get_reader, is_diligent_folder
-from napari_skinps._writer import write_height
-from napari_skinps.io import detect_format, read_acquisition, read_height_tiff
-from napari_skinps.layers import ACQUISITION_KEY
+from napari_skinps._napari.reader import display_name, get_reader, is_diligent_folder
+from napari_skinps._napari.writer import write_height
+from napari_skinps.io.native import detect_format, read_acquisition, read_height_tiff
+from napari_skinps._napari.layers import ACQUISITION_KEY
 
 
 def test_viewer_open_reads_layers_with_mm_scale(make_napari_viewer, sphere_file, sphere_acq):
@@ -118,7 +118,7 @@ def test_height_writer_writes_float32_with_pixel_size(make_napari_viewer, tmp_pa
 
 
 def test_height_writer_is_atomic(tmp_path, monkeypatch):
-    import napari_skinps.io as io
+    import napari_skinps.io.native as io
 
     out = tmp_path / "height.tif"
     height = np.arange(12, dtype=np.float32).reshape(3, 4)
@@ -152,7 +152,7 @@ def test_writer_refuses_layers_without_acquisition(make_napari_viewer, tmp_path)
 
 
 def test_sample_data_command_opens_layers(make_napari_viewer, monkeypatch, sphere_acq):
-    import napari_skinps.sample as sample
+    import napari_skinps.synthetic.sample as sample
 
     # the bundled 1000 × 1000 sample is exercised by the screenshot test; here only the wiring
     monkeypatch.setattr(sample, "load_sample", lambda: sphere_acq)

@@ -8,8 +8,8 @@ from widget_helpers import PIXEL_SIZE_MM, nonblank
 from qtpy.QtCore import Qt
 
 from napari_skinps._widgets.reconstruction import ReconstructionWidget
-from napari_skinps.layers import acquisition_layers
-from napari_skinps.pipeline import INTEGRATOR_CHOICES
+from napari_skinps._napari.layers import acquisition_layers
+from napari_skinps.reconstruction.pipeline import INTEGRATOR_CHOICES
 
 TIMEOUT_MS = 60_000
 
@@ -155,8 +155,8 @@ def test_open_file_button_loads_through_io(make_napari_viewer, qtbot, monkeypatc
 
 
 def test_3d_view_opens_and_closes_with_the_viewer(make_napari_viewer, qtbot, sphere_acq):
-    from napari_skinps.layers import reconstruction_layers
-    from napari_skinps.pipeline import reconstruct
+    from napari_skinps._napari.layers import reconstruction_layers
+    from napari_skinps.reconstruction.pipeline import reconstruct
 
     viewer = make_napari_viewer(show=True, strict_qt="raise")
     dock = _dock(viewer)
@@ -180,8 +180,8 @@ def test_3d_view_opens_and_closes_with_the_viewer(make_napari_viewer, qtbot, sph
 
 
 def test_3d_view_closes_when_the_dock_is_removed(make_napari_viewer, qtbot, sphere_acq):
-    from napari_skinps.layers import reconstruction_layers
-    from napari_skinps.pipeline import reconstruct
+    from napari_skinps._napari.layers import reconstruction_layers
+    from napari_skinps.reconstruction.pipeline import reconstruct
 
     viewer = make_napari_viewer(show=True, strict_qt="raise")
     dock = _dock(viewer)

@@ -14,7 +14,7 @@ import numpy as np
 from widget_helpers import nonblank
 from qtpy.QtCore import Qt
 
-from napari_skinps import sample
+from napari_skinps.synthetic import sample
 from napari_skinps._widgets.reconstruction import ReconstructionWidget
 
 DOCS = Path(__file__).resolve().parents[2] / "docs"
@@ -25,7 +25,7 @@ def test_readme_screenshot(make_napari_viewer, qtbot, tmp_path, monkeypatch):
 
     write_docs = os.environ.get("SKINPS_WRITE_SCREENSHOT") == "1"
     if not sample.SAMPLE_PATH.is_file() and not write_docs:
-        from napari_skinps.rendering import SkinSampleSettings, render_skin_sample
+        from napari_skinps.synthetic.rendering import SkinSampleSettings, render_skin_sample
 
         monkeypatch.setattr(sample, "load_sample", lambda: render_skin_sample(SkinSampleSettings(shape=(256, 256))))
     viewer = make_napari_viewer(show=True)

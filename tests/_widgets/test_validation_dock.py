@@ -8,10 +8,10 @@ from qtpy.QtCore import Qt
 from widget_helpers import nonblank
 
 from napari_skinps._widgets.validation import OUR_MARKERS, REF_MARKERS, REFERENCE_LAYER, ValidationWidget
-from napari_skinps.io import write_height_tiff
-from napari_skinps.layers import CHANNEL_KEY, GROUP_KEY, KIND_KEY
-from napari_skinps.reference_validation import simulate_reference
-from napari_skinps.rendering import SkinSampleSettings, skin_surface_for
+from napari_skinps.io.native import write_height_tiff
+from napari_skinps._napari.layers import CHANNEL_KEY, GROUP_KEY, KIND_KEY
+from napari_skinps.validation.reference import simulate_reference
+from napari_skinps.synthetic.rendering import SkinSampleSettings, skin_surface_for
 
 TIMEOUT_MS = 60_000
 PS, RPS, RSHAPE, ROT = 0.05, 0.035, (120, 130), 14.0

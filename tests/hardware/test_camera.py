@@ -9,7 +9,8 @@ import cv2
 import numpy as np
 import pytest
 
-from napari_skinps import io, pipeline
+from napari_skinps.io import native as io
+from napari_skinps.reconstruction import pipeline
 from napari_skinps.acquisition import Acquisition
 from napari_skinps.hardware.camera import (
     CAMERA_BACKENDS,
@@ -28,7 +29,7 @@ from napari_skinps.hardware.camera_sim import SimulatedCamera
 from napari_skinps.hardware.led_controller import LedController
 from napari_skinps.hardware.sim_server import SimulatorServer
 from napari_skinps.hardware.simulator import DeviceSimulator
-from napari_skinps.rendering import SkinSampleSettings, light_ring, render_height_field, skin_surface_for
+from napari_skinps.synthetic.rendering import SkinSampleSettings, light_ring, render_height_field, skin_surface_for
 
 TRANSPORT = "pty" if os.name == "posix" else "socket"
 FAST = {"timeout_s": 0.2, "retries": 2, "reconnect_timeout_s": 1.0, "open_timeout_s": 1.0}

@@ -9,18 +9,18 @@ import threading
 import numpy as np
 import pytest
 
-from napari_skinps import pipeline
-from napari_skinps.calibration_exposure import ExposureBalance
-from napari_skinps.calibration_file import Calibration, calibration_id, write_calibration
-from napari_skinps.calibration_lights import CalibrationError
-from napari_skinps.calibration_scale import PixelScale
+from napari_skinps.reconstruction import pipeline
+from napari_skinps.calibration.exposure import ExposureBalance
+from napari_skinps.calibration.file import Calibration, calibration_id, write_calibration
+from napari_skinps.calibration.lights import CalibrationError
+from napari_skinps.calibration.scale import PixelScale
 from napari_skinps.hardware import ConnectionLost, ControllerTimeout, ProtocolError
 from napari_skinps.hardware.capture_records import CaptureAborted, CaptureError, CapturePlan, IncompleteCaptureError
 from napari_skinps.hardware.rig import SIMULATOR, load_capture_calibration, open_rig, parse_camera_spec
 from napari_skinps.hardware.sequence import capture, capture_info, incomplete_path_for, read_capture
-from napari_skinps.io import read_acquisition
+from napari_skinps.io.native import read_acquisition
 from napari_skinps.acquisition import AcquisitionMetadata
-from napari_skinps.rendering import SkinSampleSettings
+from napari_skinps.synthetic.rendering import SkinSampleSettings
 
 FAST = {"timeout_s": 0.2, "retries": 2, "reconnect_timeout_s": 1.0, "open_timeout_s": 1.0}
 LAMBERT = SkinSampleSettings(shape=(128, 128), interreflection=False, subsurface=False, specular=False)
@@ -98,7 +98,7 @@ def test_persistent_fault_keeps_exactly_the_frames_taken(tmp_path, fault, error)
         assert kept == tmp_path / "s.incomplete.skinps.tif" and not out.exists()
         with pytest.raises(IncompleteCaptureError, match="5 of 12 frames"):
             read_capture(kept)
-        from napari_skinps.io import load_acquisition
+        from napari_skinps.io.native import load_acquisition
 
         with pytest.raises(ValueError, match="incomplete capture.*5 of 12 frames.*allow_incomplete"):
             load_acquisition(kept)  # the general reader (CLI, napari) refuses it too

@@ -3,7 +3,7 @@
 A :class:`StackInput` is an image-stack layer already in the viewer (lights on the leading axis, e.g. the
 ``"<name> red"`` layers the plugin's reader adds, or any ``(K, H, W)`` / ``(K, H, W, 3)`` image layer) with an
 optional mask Labels layer, or an acquisition file (``.skinps.tif``, UW psmImages ``.txt`` list, DiLiGenT folder)
-read by :func:`napari_skinps.io.load_acquisition`. A chosen layer wins over the file. :func:`gather` turns the
+read by :func:`napari_skinps.io.native.load_acquisition`. A chosen layer wins over the file. :func:`gather` turns the
 choice into arrays; it may read a file and so runs in the dock's thread worker.
 """
 
@@ -15,7 +15,7 @@ from pathlib import Path
 import numpy as np
 from magicgui.widgets import ComboBox, FileEdit
 
-from ..layers import ACQUISITION_KEY, CHANNEL_KEY
+from .._napari.layers import ACQUISITION_KEY, CHANNEL_KEY
 
 __all__ = ["Gathered", "StackInput", "gather"]
 
@@ -49,7 +49,7 @@ def gather(spec) -> Gathered:
     """Arrays of a :meth:`StackInput.spec` (reads the file if the spec names one)."""
     kind, name, data, acq, channel, mask = spec
     if kind == "file":
-        from ..io import load_acquisition
+        from ..io.native import load_acquisition
 
         acq = load_acquisition(name)
         channel = "grey" if "grey" in acq.available_channels else acq.channels[0]

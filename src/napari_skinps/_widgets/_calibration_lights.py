@@ -1,8 +1,8 @@
 """The lights rows of the "Calibration" dock: directions from a chrome sphere, relative intensities from a matte
 sphere (a part of that dock, not a dock).
 
-Thin views over :func:`~napari_skinps.calibration_lights.lights_from_chrome_sphere` and
-:func:`~napari_skinps.calibration_lights.light_intensities_from_matte_sphere`; both run in the dock's thread
+Thin views over :func:`~napari_skinps.calibration.lights.lights_from_chrome_sphere` and
+:func:`~napari_skinps.calibration.lights.light_intensities_from_matte_sphere`; both run in the dock's thread
 worker. Inputs are :class:`~._calibration_inputs.StackInput` s (a stack layer with a mask layer, or a file).
 """
 
@@ -19,7 +19,7 @@ DEFAULT_CHANNELS = ("red", "green", "blue")
 
 
 def _chrome_job(spec):
-    from ..calibration_lights import lights_from_chrome_sphere
+    from ..calibration.lights import lights_from_chrome_sphere
 
     g = gather(spec)
     if g.mask is None:
@@ -30,7 +30,7 @@ def _chrome_job(spec):
 def _matte_job(spec, light_dirs, channels):
     """Intensities (K, C): per stored channel of an acquisition (as ``skinps calibrate lights --matte``), else the
     one stack's intensities for every channel in ``channels``."""
-    from ..calibration_lights import light_intensities_from_matte_sphere
+    from ..calibration.lights import light_intensities_from_matte_sphere
 
     g = gather(spec)
     if g.mask is None:

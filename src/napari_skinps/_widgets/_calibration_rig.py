@@ -3,7 +3,7 @@
 Crosstalk takes three RGB image layers (the white target under the red, green, blue LED alone); the flat field
 takes a flat white target under every light, as an acquisition file or a layer opened by the plugin's reader
 (:class:`~._calibration_inputs.StackInput`), and runs in the dock's thread worker. Results go into the dock's
-:class:`~napari_skinps.calibration_file.Calibration`.
+:class:`~napari_skinps.calibration.file.Calibration`.
 """
 
 from __future__ import annotations
@@ -21,7 +21,7 @@ RGB = ("red", "green", "blue")
 
 
 def _flat_job(spec, degree):
-    from ..calibration_flatfield import flat_field
+    from ..calibration.flatfield import flat_field
 
     g = gather(spec)
     acq = g.acquisition
@@ -59,7 +59,7 @@ class RigSteps:
 
     def crosstalk(self, *_):
         """Mixing matrix from the three white-target layers; an ill-conditioned matrix is reported."""
-        from ..calibration_exposure import crosstalk_matrix
+        from ..calibration.exposure import crosstalk_matrix
 
         layers = [box.value for box in self.white_layers]
         if any(layer is None for layer in layers):

@@ -1,7 +1,7 @@
 """The pixel-size rows of the "Calibration" dock: a ruler (two points) or a checkerboard (a part of that dock).
 
-Thin views over :func:`~napari_skinps.calibration_scale.pixel_size_from_ruler` and
-:func:`~napari_skinps.calibration_scale.pixel_size_from_checkerboard` (OpenCV; in the dock's thread worker).
+Thin views over :func:`~napari_skinps.calibration.scale.pixel_size_from_ruler` and
+:func:`~napari_skinps.calibration.scale.pixel_size_from_checkerboard` (OpenCV; in the dock's thread worker).
 """
 
 from __future__ import annotations
@@ -17,7 +17,7 @@ RULER_LAYER = "ruler"
 
 
 def _checkerboard_job(image, pattern, square_mm):
-    from ..calibration_scale import pixel_size_from_checkerboard
+    from ..calibration.scale import pixel_size_from_checkerboard
 
     return pixel_size_from_checkerboard(image, pattern, square_mm)
 
@@ -58,7 +58,7 @@ class ScaleSteps:
 
     def ruler(self, *_):
         """Pixel size from two points of the "ruler" Points layer (in the chart image's pixels) and their distance."""
-        from ..calibration_scale import pixel_size_from_ruler
+        from ..calibration.scale import pixel_size_from_ruler
 
         viewer, ref = self.dock.viewer, self.board.value or self.dock.image.value
         layer = viewer.layers[RULER_LAYER] if RULER_LAYER in viewer.layers else None

@@ -19,7 +19,7 @@ import numpy as np
 from ..hardware.capture_records import CaptureAborted
 from ..hardware.rig import open_rig
 from ..hardware.sequence import grab_preview
-from ..layers import acquisition_layers
+from .._napari.layers import acquisition_layers
 
 __all__ = ["camera_spec", "capture_job", "connect_job", "operator_polariser", "preview_frames"]
 

@@ -10,12 +10,13 @@ cancellable      wrap a progress callback so the work stops at its next progress
 
 from __future__ import annotations
 
-from ..layers import acquisition_layers
+from ..errors import SkinpsError
+from .._napari.layers import acquisition_layers
 
 __all__ = ["Cancelled", "cancellable", "load_job", "reconstruct_job"]
 
 
-class Cancelled(Exception):
+class Cancelled(SkinpsError):
     """The user cancelled the running job (nothing is added to the viewer)."""
 
 
@@ -38,11 +39,11 @@ def cancellable(progress, cancel_event):
 def reconstruct_job(acq, *, channels, integrator: str, robust: bool, progress=None):
     """Everything the dock runs off the GUI thread (Qt-free): reconstruct, build the layers, evaluate.
 
-    Returns ``(reconstruction, layer_data, errors)``; ``errors`` is :func:`~napari_skinps.pipeline.evaluate`'s
+    Returns ``(reconstruction, layer_data, errors)``; ``errors`` is :func:`~napari_skinps.reconstruction.pipeline.evaluate`'s
     dict, or ``{"_failed": message}`` when the evaluation raised (the reconstruction is still shown).
     """
-    from ..layers import reconstruction_layers
-    from ..pipeline import evaluate, reconstruct
+    from .._napari.layers import reconstruction_layers
+    from ..reconstruction.pipeline import evaluate, reconstruct
 
     rec = reconstruct(acq, channels=channels, integrator=integrator, robust=robust, progress=progress)
     if progress is not None:
@@ -57,8 +58,8 @@ def reconstruct_job(acq, *, channels, integrator: str, robust: bool, progress=No
 
 def load_job(path):
     """Read an acquisition and build its layers (Qt-free, off the GUI thread): ``(acquisition, layer_data)``."""
-    from .._reader import display_name
-    from ..io import load_acquisition
+    from .._napari.reader import display_name
+    from ..io.native import load_acquisition
 
     acq = load_acquisition(path)
     return acq, acquisition_layers(acq, name=display_name(acq, path))

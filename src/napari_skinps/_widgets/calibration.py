@@ -2,10 +2,10 @@
 lights → flat field → scale → save.
 
 One tab per group of steps; each step is a button that runs alone. A thin view over
-:func:`~napari_skinps.colour_checker.detect_chart`, :func:`~napari_skinps.colour_checker.patch_statistics`,
-:func:`~napari_skinps.colour_correction.calibrate_chart`,
-:func:`~napari_skinps.calibration_exposure.balance_exposures` and
-:func:`~napari_skinps.calibration_file.write_calibration` here, and (in ``_calibration_rig``,
+:func:`~napari_skinps.calibration.colour_checker.detect_chart`, :func:`~napari_skinps.calibration.colour_checker.patch_statistics`,
+:func:`~napari_skinps.calibration.colour_correction.calibrate_chart`,
+:func:`~napari_skinps.calibration.exposure.balance_exposures` and
+:func:`~napari_skinps.calibration.file.write_calibration` here, and (in ``_calibration_rig``,
 ``_calibration_lights``, ``_calibration_scale``) crosstalk, flat field, chrome / matte sphere, ruler and
 checkerboard. Detection, the fit, the spheres, the flat field and the checkerboard run in a thread worker.
 
@@ -23,9 +23,9 @@ import numpy as np
 from magicgui.widgets import CheckBox, ComboBox, Container, FloatSpinBox, Label, LineEdit, ProgressBar, PushButton
 from qtpy.QtWidgets import QTableWidget, QTableWidgetItem, QTabWidget, QVBoxLayout, QWidget
 
-from ..calibration_file import Calibration, read_calibration, write_calibration
-from ..colour_checker import NEUTRAL_PATCHES, PATCH_NAMES, patch_polygons, patch_statistics
-from ..colour_correction import CCM_METHODS
+from ..calibration.file import Calibration, read_calibration, write_calibration
+from ..calibration.colour_checker import NEUTRAL_PATCHES, PATCH_NAMES, patch_polygons, patch_statistics
+from ..calibration.colour_correction import CCM_METHODS
 from ._calibration_lights import LightSteps
 from ._calibration_rig import RigSteps
 from ._calibration_scale import ScaleSteps
@@ -38,14 +38,14 @@ CORNERS_LAYER, PATCHES_LAYER, CORRECTED_SUFFIX = "chart corners", "chart patches
 
 
 def _detect(image):
-    from ..colour_checker import detect_chart
+    from ..calibration.colour_checker import detect_chart
 
     img = np.asarray(image, dtype=np.float32)
     return detect_chart(img / max(float(img.max()), 1e-12))
 
 
 def _fit(image, corners, method, white_preservation, saturation_level):
-    from ..colour_correction import calibrate_chart
+    from ..calibration.colour_correction import calibrate_chart
 
     res = calibrate_chart(image, corners=corners, method=method, white_preservation=white_preservation,
                           saturation_level=saturation_level, exclude_saturated=True)
@@ -59,7 +59,7 @@ class CalibrationWidget(WorkerDockMixin, QWidget):
         super().__init__()
         self.viewer = napari_viewer
         self.calibration = Calibration()  #: what has been computed so far (saved by "Save")
-        self.chart = None  #: the last :class:`~napari_skinps.colour_correction.ChartCalibration`
+        self.chart = None  #: the last :class:`~napari_skinps.calibration.colour_correction.ChartCalibration`
 
         self.image = ComboBox(label="chart image", choices=self._image_choices, nullable=True,
                               tooltip="an RGB image layer of the ColorChecker 24 (linear camera values)")
@@ -276,7 +276,7 @@ class CalibrationWidget(WorkerDockMixin, QWidget):
 
     def balance(self, *_):
         """Step 3: exposure times that make R, G, B equal on the neutral row (chart under each LED colour)."""
-        from ..calibration_exposure import balance_exposures
+        from ..calibration.exposure import balance_exposures
 
         try:
             stats = patch_statistics(self._rgb(), self.corners(), saturation_level=self._saturation())

@@ -1,11 +1,11 @@
-""""Interreflection correction" dock: thin shell over :func:`napari_skinps.interreflection.correct_interreflection`.
+""""Interreflection correction" dock: thin shell over :func:`napari_skinps.interreflection.correction.correct_interreflection`.
 
 Takes the red, green and blue normals layers of a reconstruction (the Reconstruction dock's ``normals <ch>``
 layers), runs the chosen method in a thread worker, adds ``height corrected (<method>)`` and
 ``difference (corrected − red)`` layers with the pixel size as scale, and plots a before/after profile across
 the wrinkle the correction deepened most. For the segmentation method, *Calibrate w* chooses the weight that
 best matches a reference height layer (another device's, on its own grid: registered first), see
-:mod:`napari_skinps.interreflection_calibration`.
+:mod:`napari_skinps.interreflection.weight_calibration`.
 """
 
 from __future__ import annotations
@@ -14,12 +14,12 @@ import numpy as np
 from magicgui.widgets import CheckBox, ComboBox, Container, FloatSpinBox, Label, ProgressBar, PushButton
 from napari.qt.threading import create_worker
 
-from ..integration import INTEGRATORS
-from ..interreflection import (REQUIRED_CHANNELS, correct_interreflection, gradients_from_normals,
+from ..reconstruction.integration import INTEGRATORS
+from ..interreflection.correction import (REQUIRED_CHANNELS, correct_interreflection, gradients_from_normals,
                                profile_line_across_wrinkle)
-from ..interreflection_calibration import calibrate_weight_to_reference
-from ..layers import CHANNEL_KEY, HEIGHT_COLORMAP, KIND_KEY, rgb_to_normals
-from ..profiles import sample_profile
+from ..interreflection.weight_calibration import calibrate_weight_to_reference
+from .._napari.layers import CHANNEL_KEY, HEIGHT_COLORMAP, KIND_KEY, rgb_to_normals
+from ..roughness.profiles import sample_profile
 from ._coords import pixel_size_of
 from ._layer_update import OWNER_KEY
 from ._plot_base import PlotDock
@@ -73,7 +73,7 @@ class InterreflectionWidget(PlotDock):
 
     def __init__(self, napari_viewer):
         super().__init__(napari_viewer, figsize=(4.0, 2.6))
-        self.result = None          #: the last :class:`~napari_skinps.interreflection.CorrectionResult`
+        self.result = None          #: the last :class:`~napari_skinps.interreflection.correction.CorrectionResult`
         self.profile = None         #: the last before/after HeightProfile
         self.calibration = None     #: the last WeightCalibration
         self.worker = None

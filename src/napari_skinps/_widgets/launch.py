@@ -14,7 +14,7 @@ def open_viewer(acq, *, run: bool = True, integrator: str = "dct", robust: bool 
     """
     import napari
 
-    from ..layers import acquisition_layers
+    from .._napari.layers import acquisition_layers
     from ._layer_update import add_or_update_layers
 
     viewer = napari.Viewer(title=f"napari-skinps — {acq.metadata.subject_id or 'acquisition'}", show=show)

@@ -1,8 +1,8 @@
 """The "Wrinkles & roughness" dock: detect wrinkles into an editable Labels layer, measure ROIs, export.
 
-A thin view over the library: "Detect wrinkles" runs :func:`napari_skinps.segmentation.segment_wrinkles` and
-"Measure" runs :func:`napari_skinps.measurement.measure` (both in a napari thread worker), "Export" calls
-:func:`napari_skinps.report.write_report`. The detected wrinkles become a Labels layer with the height layer's
+A thin view over the library: "Detect wrinkles" runs :func:`napari_skinps.wrinkles.segmentation.segment_wrinkles` and
+"Measure" runs :func:`napari_skinps.roughness.measurement.measure` (both in a napari thread worker), "Export" calls
+:func:`napari_skinps.io.report.write_report`. The detected wrinkles become a Labels layer with the height layer's
 scale and translate; the user corrects it with napari's own paint / erase / fill tools (undoable with Ctrl+Z).
 "Measure" reads the Labels layer's *current* data, so hand edits count, and stores the per-wrinkle table as
 the layer's ``features`` (``index`` = label value, shown in the status bar on hover).
@@ -24,11 +24,11 @@ from magicgui.widgets import (CheckBox, ComboBox, Container, FloatSpinBox, Label
 from qtpy.QtWidgets import (QAbstractItemView, QFileDialog, QTableWidget, QTableWidgetItem, QTabWidget,
                             QVBoxLayout, QWidget)
 
-from ..layers import ACQUISITION_KEY, CHANNEL_KEY, KIND_KEY
-from .. import measurement
-from ..measurement import FORM_CHOICES, MeasurementSettings
+from .._napari.layers import ACQUISITION_KEY, CHANNEL_KEY, KIND_KEY
+from ..roughness import measurement
+from ..roughness.measurement import FORM_CHOICES, MeasurementSettings
 from ..roi import ROI, roi_mask
-from ..segmentation import SEGMENTATION_METHODS, SegmentationParams, segment_wrinkles
+from ..wrinkles.segmentation import SEGMENTATION_METHODS, SegmentationParams, segment_wrinkles
 from ._coords import pixel_size_of, to_pixels
 from ._worker import WorkerDockMixin, disconnect_quietly
 
@@ -65,7 +65,7 @@ class MeasurementWidget(WorkerDockMixin, QWidget):
     def __init__(self, napari_viewer):
         super().__init__()
         self.viewer = napari_viewer
-        self.report = None  #: the last :class:`~napari_skinps.measurement.MeasurementReport`
+        self.report = None  #: the last :class:`~napari_skinps.roughness.measurement.MeasurementReport`
 
         self.height = ComboBox(label="height", choices=self._height_choices, nullable=True)
         self.method = ComboBox(label="method", choices=list(SEGMENTATION_METHODS), value="watershed",
@@ -343,7 +343,7 @@ class MeasurementWidget(WorkerDockMixin, QWidget):
         When ``<stem>.csv`` exists (the file dialog asked to replace it) its JSON and wrinkle CSV are replaced
         with it; otherwise an existing JSON or wrinkle CSV of that name is an error and nothing is written.
         """
-        from ..report import output_paths, write_report
+        from ..io.report import output_paths, write_report
 
         if self.report is None:
             self._show_error("nothing to export: click Measure first")

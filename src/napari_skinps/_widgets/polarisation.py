@@ -1,5 +1,5 @@
-""""Polarisation" dock: thin shell over :mod:`napari_skinps.polarisation`, :mod:`~napari_skinps.umov` and
-:mod:`~napari_skinps.specular_shape`.
+""""Polarisation" dock: thin shell over :mod:`napari_skinps.polarisation.separation`, :mod:`~napari_skinps.polarisation.umov` and
+:mod:`~napari_skinps.polarisation.specular_shape`.
 
 Pick an acquisition layer whose acquisition has parallel and crossed images (``Acquisition.polariser``) and, for
 the Umov table, a Shapes layer of regions (rectangles or polygons, drawn over the image; each shape is one ROI,
@@ -8,7 +8,7 @@ thread worker and adds ``specular <ch>``, ``diffuse <ch>`` and ``DOP <ch>`` (one
 pixel size as scale. "Shape from specular" runs the thesis §5.6 algorithm with the chosen model and adds
 ``height specular (<model>) <ch>`` and ``normals specular <ch>``. For Torrance–Sparrow the lobe is the built-in
 default, fitted to these images, or a skin type's row of a specular table CSV (``skinps specular-table``), as
-:func:`napari_skinps.skin_specular.specular_lobe` chooses it for the CLI.
+:func:`napari_skinps.polarisation.skin_specular.specular_lobe` chooses it for the CLI.
 """
 
 from __future__ import annotations
@@ -18,12 +18,12 @@ from magicgui.widgets import ComboBox, Container, FileEdit, Label, ProgressBar, 
 from napari.qt.threading import create_worker
 from qtpy.QtWidgets import QVBoxLayout, QWidget
 
-from ..layers import ACQUISITION_KEY, CHANNEL_KEY, HEIGHT_COLORMAP, KIND_KEY, normals_to_rgb
-from ..polarisation import separate_acquisition
+from .._napari.layers import ACQUISITION_KEY, CHANNEL_KEY, HEIGHT_COLORMAP, KIND_KEY, normals_to_rgb
+from ..polarisation.separation import separate_acquisition
 from ..roi import RoiError, roi_mask, rois_from_shapes
-from ..skin_specular import read_specular_table, specular_lobe
-from ..specular_shape import SPECULAR_MODELS, shape_from_specular, specular_height
-from ..umov import dop_table, umov_fit
+from ..polarisation.skin_specular import read_specular_table, specular_lobe
+from ..polarisation.specular_shape import SPECULAR_MODELS, shape_from_specular, specular_height
+from ..polarisation.umov import dop_table, umov_fit
 from ._coords import to_pixels
 from ._worker import WorkerDockMixin, disconnect_quietly
 
@@ -70,7 +70,7 @@ LOBES = ("default lobe (amplitude fitted)", "fit ρs, m to these images", "specu
 
 def shape_job(sep, channel, model, pixel_size_mm, lobe=LOBES[0], table=None, skin_type=None):
     """Worker body (no Qt): shape from specular of one channel. Torrance–Sparrow takes its lobe from
-    :func:`~napari_skinps.skin_specular.specular_lobe` (the model scale is fitted unless the lobe was)."""
+    :func:`~napari_skinps.polarisation.skin_specular.specular_lobe` (the model scale is fitted unless the lobe was)."""
     c = sep.channels.index(channel)
     params, fit_scale, fit = None, True, None
     if model == "torrance_sparrow":
@@ -93,10 +93,10 @@ class PolarisationWidget(WorkerDockMixin, QWidget):
     def __init__(self, napari_viewer):
         super().__init__()
         self.viewer = napari_viewer
-        self.separation = None     #: the last :class:`~napari_skinps.polarisation.PolarisationSeparation`
+        self.separation = None     #: the last :class:`~napari_skinps.polarisation.separation.PolarisationSeparation`
         self.rows = None           #: the last Umov table rows
         self.fits = None           #: the last Umov fits
-        self.shape_result = None   #: the last :class:`~napari_skinps.specular_shape.SpecularShape`
+        self.shape_result = None   #: the last :class:`~napari_skinps.polarisation.specular_shape.SpecularShape`
         self._roi_warnings = []    #: clipping warnings of the ROIs of the last separation
         self.acquisition = ComboBox(label="acquisition", choices=self._acquisition_choices, nullable=True)
         self.rois = ComboBox(label="ROIs (shapes)", choices=self._shapes_choices, nullable=True,

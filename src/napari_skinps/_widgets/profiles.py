@@ -1,7 +1,7 @@
 """The "Height profiles" dock: height along the lines of a Shapes layer, per channel, and their ISO 4287 values.
 
-A thin view over :func:`napari_skinps.profiles.sample_profile`, :func:`~napari_skinps.profiles.profile_roughness`
-and :func:`~napari_skinps.profiles.profile_components`:
+A thin view over :func:`napari_skinps.roughness.profiles.sample_profile`, :func:`~napari_skinps.roughness.profiles.profile_roughness`
+and :func:`~napari_skinps.roughness.profiles.profile_components`:
 for every ``line`` / ``path`` shape it plots the profile of each height layer (``metadata["skinps_kind"] ==
 "height"``, coloured by channel) against the distance in mm, and lists Ra, Rq, ... per line and channel.
 Shape coordinates are mapped to each height layer's pixels through ``scale`` and ``translate`` (world =
@@ -16,9 +16,9 @@ from magicgui.widgets import ComboBox, Container, Label, PushButton
 from qtpy.QtCore import QTimer
 from qtpy.QtWidgets import QAbstractItemView, QTableWidget, QTableWidgetItem
 
-from ..layers import CHANNEL_KEY, KIND_KEY
-from ..profiles import ISO_CUTOFFS_MM, ProfileError, profile_components, profile_roughness, sample_profile
-from ..roughness_profile import PROFILE_PARAMETERS
+from .._napari.layers import CHANNEL_KEY, KIND_KEY
+from ..roughness.profiles import ISO_CUTOFFS_MM, ProfileError, profile_components, profile_roughness, sample_profile
+from ..roughness.profile import PROFILE_PARAMETERS
 from ._coords import pixel_size_of, to_pixels
 from ._plot_base import PlotDock
 from ._worker import disconnect_quietly
@@ -34,7 +34,7 @@ LINE_STYLES = ("-", "--", ":", "-.")
 #: y-axis / table unit -> factor from mm
 HEIGHT_UNITS = {"µm": 1e3, "mm": 1.0}
 PROFILE_LAYER_NAME = "profiles"
-#: what the plot shows -> key of :func:`~napari_skinps.profiles.profile_components` (None: the heights as read)
+#: what the plot shows -> key of :func:`~napari_skinps.roughness.profiles.profile_components` (None: the heights as read)
 SHOW_CHOICES = {"height": None, "primary (line removed)": "primary", "roughness (high-pass λc)": "roughness"}
 
 

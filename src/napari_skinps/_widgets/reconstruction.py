@@ -15,8 +15,8 @@ from qtpy.QtCore import QEvent, QObject, Signal
 from qtpy.QtWidgets import QFileDialog, QVBoxLayout, QWidget
 
 from ..acquisition import CHANNELS, DERIVED_GREY
-from ..layers import ACQUISITION_KEY, GROUP_KEY, KIND_KEY, auto_z_exaggeration
-from ..pipeline import INTEGRATOR_CHOICES, summary_text
+from .._napari.layers import ACQUISITION_KEY, GROUP_KEY, KIND_KEY, auto_z_exaggeration
+from ..reconstruction.pipeline import INTEGRATOR_CHOICES, summary_text
 from ._jobs import Cancelled, cancellable, load_job, reconstruct_job
 from ._coords import pixel_size_of
 from ._layer_update import OWNER_KEY, add_or_update_layers
@@ -40,7 +40,7 @@ class ReconstructionWidget(WorkerDockMixin, QWidget):
     def __init__(self, napari_viewer):
         super().__init__()
         self.viewer = napari_viewer
-        self.reconstruction = None  #: the last :class:`~napari_skinps.pipeline.Reconstruction`
+        self.reconstruction = None  #: the last :class:`~napari_skinps.reconstruction.pipeline.Reconstruction`
         self.worker = None
         self._shown_acquisition = False  # sentinel: nothing shown yet
         self._running_label = None  # the acquisition's label while it is reconstructed (owner of its layers)

@@ -1,7 +1,7 @@
 """The "Validation" dock: load a reference height map, register it onto our heights, show the overlay and table.
 
-A thin view over :func:`napari_skinps.reference_validation_io.read_reference` and
-:func:`napari_skinps.reference_validation.validate_against_reference` (run in a napari thread worker). After
+A thin view over :func:`napari_skinps.validation.reference_io.read_reference` and
+:func:`napari_skinps.validation.reference.validate_against_reference` (run in a napari thread worker). After
 registration the reference layer gets the transform (``Registration.napari_transform``: scale, rotate,
 translate) that lays it over our height layers, and the height-error map of the registered channel is added
 with the same transform. Markers: Points layers ``"reference markers"`` and ``"our markers"`` (≥ 3 points
@@ -14,7 +14,7 @@ import numpy as np
 from magicgui.widgets import CheckBox, ComboBox, Container, FloatSpinBox, Label, ProgressBar, PushButton
 from qtpy.QtWidgets import QFileDialog, QTableWidget, QTableWidgetItem, QVBoxLayout, QWidget
 
-from ..layers import CHANNEL_KEY, GROUP_KEY, KIND_KEY
+from .._napari.layers import CHANNEL_KEY, GROUP_KEY, KIND_KEY
 from ._coords import pixel_size_of
 from ._worker import WorkerDockMixin, disconnect_quietly
 
@@ -99,7 +99,7 @@ class ValidationWidget(WorkerDockMixin, QWidget):
         """Read a reference height file in a worker and show it (at its own pixel size) as an image layer."""
         from napari.qt.threading import create_worker
 
-        from ..reference_validation_io import read_reference
+        from ..validation.reference_io import read_reference
 
         px = self.pixel_size.value or None
         self._start(create_worker(read_reference, path, pixel_size_mm=px, _ignore_errors=True), self._on_loaded,
@@ -158,7 +158,7 @@ class ValidationWidget(WorkerDockMixin, QWidget):
         """Register the reference onto the chosen height and compare every channel (worker thread)."""
         from napari.qt.threading import create_worker
 
-        from ..reference_validation import validate_against_reference
+        from ..validation.reference import validate_against_reference
 
         chosen = self.height.value
         if self.reference is None or chosen is None:

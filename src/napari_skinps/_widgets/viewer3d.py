@@ -14,7 +14,7 @@ from __future__ import annotations
 import numpy as np
 from qtpy.QtCore import QEvent, QObject
 
-from ..layers import height_surface
+from .._napari.layers import height_surface
 
 __all__ = ["Viewer3DWindows", "height_mesh", "open_3d_view"]
 

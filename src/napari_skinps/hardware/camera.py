@@ -39,6 +39,7 @@ from typing import Any
 
 import numpy as np
 
+from ..errors import SkinpsError
 from .protocol import check_colour
 
 __all__ = [
@@ -66,7 +67,7 @@ RGB = ("red", "green", "blue")
 
 
 # ------------------------------------------------------------------------------------------------- errors
-class CameraError(Exception):
+class CameraError(SkinpsError):
     """A camera could not be opened or read; the message names the device. ``device`` attribute."""
 
     def __init__(self, message: str, *, device: str | None = None):
@@ -488,7 +489,7 @@ class ReplayCamera(Camera):
         src = self.source
         if not isinstance(src, (str, os.PathLike)):
             return [(np.asarray(a), None, None) for a in src], "in-memory frames"
-        from .. import io  # lazy: tifffile / cv2 only when replaying from disk
+        from ..io import native as io  # lazy: tifffile / cv2 only when replaying from disk
 
         path = Path(src)
         if path.is_dir():

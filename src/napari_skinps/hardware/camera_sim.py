@@ -1,4 +1,4 @@
-"""The simulated rig's camera: the synthetic skin of :mod:`napari_skinps.rendering` under the lit LED die.
+"""The simulated rig's camera: the synthetic skin of :mod:`napari_skinps.synthetic.rendering` under the lit LED die.
 
 Public objects
 --------------
@@ -14,7 +14,7 @@ Image formation (monochrome sensor, one frame)::
     counts   = clip(rint(e / FW · (2^b − 1)), 0, 2^b − 1)
 
 ``R`` is rendered once per surface (all lights × red, green, blue, white, every effect of the settings, no noise,
-float) by :func:`~napari_skinps.rendering.render_height_field` and cached, so a grab is a few vectorised array
+float) by :func:`~napari_skinps.synthetic.rendering.render_height_field` and cached, so a grab is a few vectorised array
 operations (≈ 1 ms at 128 × 128). With noise off, the image under LED ``k`` in colour ``c`` equals the
 renderer's ``bit_depth`` image of light ``k``, channel ``c`` at ``exposure = t / t_full`` exactly.
 """
@@ -29,7 +29,7 @@ from dataclasses import replace as _dc_replace
 import numpy as np
 
 from ..acquisition import CHANNELS, POLARISER_STATES, GroundTruth
-from ..rendering import RENDERER, NoiseParams, SkinSampleSettings, light_ring, render_height_field, skin_surface_for
+from ..synthetic.rendering import RENDERER, NoiseParams, SkinSampleSettings, light_ring, render_height_field, skin_surface_for
 from .camera import DEFAULT_EXPOSURE_US, Camera, CameraError, CameraInfo, CameraTimeout, _dtype_for
 from .simulator import DeviceSimulator, TriggerRecord
 
@@ -47,7 +47,7 @@ def _render_radiance(settings: SkinSampleSettings, light_dirs: np.ndarray,
     """(K, 4, H, W) float32 noise-free radiance for every light × (red, green, blue, white), and the truth.
 
     ``polariser`` ``"parallel"`` / ``"crossed"``: what the analyser passes with polarisers on the LEDs
-    (:func:`napari_skinps.rendering_polarised.render_polarised`: the single surface reflection keeps the
+    (:func:`napari_skinps.synthetic.rendering_polarised.render_polarised`: the single surface reflection keeps the
     polarisation, Fresnel-weighted; subsurface and interreflected light is depolarised, half passes);
     ``"none"``: no polarisers (the plain renderer).
     """
@@ -66,7 +66,7 @@ def _render_radiance(settings: SkinSampleSettings, light_dirs: np.ndarray,
         acq = render_height_field(surf.height_mm, seed=settings.seed, **common)
         images, truth = acq.images, acq.ground_truth
     else:
-        from ..rendering_polarised import render_polarised
+        from ..synthetic.rendering_polarised import render_polarised
 
         pol = render_polarised(surf.height_mm, seed=settings.seed, **common).acquisition
         k = len(light_dirs)

@@ -27,6 +27,7 @@ from pathlib import Path
 
 import numpy as np
 
+from ..errors import SkinpsError
 from ..acquisition import CHANNELS, POLARISER_STATES, Acquisition, AcquisitionError
 from .protocol import N_LEDS, check_colour, check_exposure_us
 
@@ -45,7 +46,7 @@ __all__ = [
 DEFAULT_EXPOSURES_US = {"red": 6000, "green": 8000, "blue": 10_000, "white": 3000}
 
 
-class CaptureError(RuntimeError):
+class CaptureError(SkinpsError, RuntimeError):
     """A capture failed. ``incomplete_path`` (Path or None): the file keeping the frames taken; ``frames``: the
     :class:`CaptureFrame` records taken; ``cause``: the underlying exception (or None)."""
 

@@ -13,12 +13,13 @@ Argument errors found before anything is sent (LED index, colour, exposure) are 
 
 from __future__ import annotations
 
+from ..errors import SkinpsError
 from .protocol import ErrorCode
 
 __all__ = ["ConnectionLost", "ControllerError", "ControllerTimeout", "DeviceError", "ProtocolError"]
 
 
-class ControllerError(Exception):
+class ControllerError(SkinpsError):
     """Base of the driver's errors; the message names the port and the command.
 
     Attributes ``port`` (URL or device path) and ``command`` (the request sent, e.g. ``"LED 0 R ON"``, or

@@ -26,6 +26,8 @@ import enum
 from collections.abc import Iterable, Mapping
 from dataclasses import dataclass
 
+from ..errors import SkinpsError
+
 __all__ = [
     "ANALYSER_LETTERS",
     "ANALYSER_STATES",
@@ -113,7 +115,7 @@ class ErrorCode(enum.IntEnum):
 RETRYABLE_CODES = frozenset({ErrorCode.CHECKSUM, ErrorCode.FRAME, ErrorCode.BUSY})
 
 
-class FrameError(ValueError):
+class FrameError(SkinpsError, ValueError):
     """A line is not a well-formed frame; the message says which part and shows the line."""
 
 

@@ -86,7 +86,7 @@ def load_capture_calibration(path: str | os.PathLike) -> CaptureCalibration:
     Parameters
     ----------
     path : path-like
-        A rig calibration ``.json`` (``skinps calibrate``, :mod:`napari_skinps.calibration_file`: its lights,
+        A rig calibration ``.json`` (``skinps calibrate``, :mod:`napari_skinps.calibration.file`: its lights,
         exposure balance and pixel scale; it becomes the acquisition's ``metadata.calibration``), or an earlier
         ``.skinps.tif`` acquisition whose ``light_dirs``, ``light_intensities``, ``exposure_times_s`` and
         ``pixel_size_mm`` are reused (recorded as the source; ``metadata.calibration`` stays empty).
@@ -95,7 +95,7 @@ def load_capture_calibration(path: str | os.PathLike) -> CaptureCalibration:
     if not path.is_file():
         raise FileNotFoundError(f"calibration {path}: no such file")
     if path.suffix.lower() == ".json":
-        from ..calibration_file import calibration_id, read_calibration
+        from ..calibration.file import calibration_id, read_calibration
 
         cal = read_calibration(path)
         exposures = {} if cal.exposure is None else {c: int(round(t * 1e6))
@@ -106,7 +106,7 @@ def load_capture_calibration(path: str | os.PathLike) -> CaptureCalibration:
     if not path.name.lower().endswith((".skinps.tif", ".skinps.tiff")):
         raise ValueError(f"calibration {path}: expected a rig calibration .json (skinps calibrate) or an earlier "
                          ".skinps.tif acquisition")
-    from ..io import read_acquisition
+    from ..io.native import read_acquisition
 
     acq = read_acquisition(path)
     ex = {c: int(round(t * 1e6)) for c, t in (acq.exposure_times_s or {}).items()}
@@ -252,7 +252,7 @@ def open_rig(port: str | None, *, camera: str = "sim", calibration: str | os.Pat
             dirs = cam.light_dirs if dirs is None else dirs
             truth = cam.ground_truth
         if dirs is None:
-            from ..rendering import light_ring  # the nominal ring of the thesis rig
+            from ..synthetic.rendering import light_ring  # the nominal ring of the thesis rig
 
             dirs = light_ring(ctl.info.n_leds, NOMINAL_SLANT_DEG)
         px = cal.pixel_size_mm if cal is not None and cal.pixel_size_mm else getattr(cam, "pixel_size_mm", None)

@@ -119,7 +119,7 @@ def capture_info(acq: Acquisition) -> dict | None:
 def read_capture(path: str | os.PathLike, *, allow_incomplete: bool = False) -> Acquisition:
     """Read a captured ``.skinps.tif``; an incomplete capture raises :class:`IncompleteCaptureError` unless
     ``allow_incomplete`` (then its missing frames are zero; ``capture_info(acq)["taken"]`` lists the others)."""
-    from ..io import read_acquisition
+    from ..io.native import read_acquisition
 
     acq = read_acquisition(path, allow_incomplete=True)  # refused below with the capture's own error type
     info = capture_info(acq)
@@ -325,7 +325,7 @@ def _assemble(seq: _Sequence, *, light_dirs, light_intensities, pixel_size_mm, m
 
 
 def _keep_incomplete(acq: Acquisition, output: Path | None) -> Path | None:
-    from ..io import write_acquisition
+    from ..io.native import write_acquisition
 
     if output is None:
         return None
@@ -452,7 +452,7 @@ def capture(controller, camera, plan: CapturePlan | None = None, *, output: str 
     t_save = time.perf_counter()
     path = None
     if out is not None:
-        from ..io import write_acquisition
+        from ..io.native import write_acquisition
 
         try:
             path = write_acquisition(acq, out)

@@ -21,6 +21,7 @@ import time
 from collections.abc import Callable
 from dataclasses import dataclass
 
+from ..errors import SkinpsError
 from .protocol import (
     ANALYSER_LETTERS,
     ANALYSER_STATES,
@@ -101,7 +102,7 @@ def _leading_seq(line: bytes) -> int | None:
     return int(token) if token.isdigit() and 1 <= int(token) <= 255 else None
 
 
-class _Nak(Exception):
+class _Nak(SkinpsError):
     def __init__(self, code: ErrorCode, detail: str):
         super().__init__(detail)
         self.code, self.detail = code, detail

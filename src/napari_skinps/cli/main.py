@@ -1,0 +1,263 @@
+"""The ``skinps`` command line. Every command calls the same library functions as the napari dock.
+
+Commands
+--------
+skinps demo [-o DIR] [--napari]           reconstruct the bundled synthetic forehead patch, write report + figures
+skinps reconstruct PATH -o DIR [...]      reconstruct any supported acquisition (see README "Output layout")
+skinps view [PATH] [--3d]                 open napari with the acquisition (default: the sample) and the dock
+skinps info PATH                          describe an acquisition
+skinps convert PATH -o FILE               import a DiLiGenT / UW / image-folder acquisition into .skinps.tif
+skinps render -o FILE [...]               render a synthetic skin acquisition with ground truth
+
+Further commands (``measure``, ``capture``, ...) live one per module in ``napari_skinps.cli.commands``: each module
+defines ``add_parser(subparsers)`` and ``run(args) -> int`` and is found automatically.
+
+Exit codes: 0 success, 1 bad input or failed step (one-line message on stderr naming the file and the problem),
+2 wrong usage.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+from pathlib import Path
+
+from .. import __version__
+
+from ..acquisition import CHANNELS, DERIVED_GREY
+
+CHANNEL_CHOICES = (*CHANNELS, DERIVED_GREY, "all")
+
+
+def _integrators():
+    from ..reconstruction.pipeline import INTEGRATOR_CHOICES  # the registry's methods + "auto": the dock offers the same
+
+    return INTEGRATOR_CHOICES
+
+
+class _Progress:
+    """Progress lines on stderr: ``[ 42%] red: integration (dct)``."""
+
+    def __init__(self, quiet: bool):
+        self.quiet = quiet
+        self.t0 = time.perf_counter()
+
+    def __call__(self, message: str, fraction: float):
+        if not self.quiet:
+            print(f"[{100 * fraction:3.0f}%] {message}  ({time.perf_counter() - self.t0:.2f} s)",
+                  file=sys.stderr, flush=True)
+
+
+def _parser() -> argparse.ArgumentParser:
+    ap = argparse.ArgumentParser(prog="skinps", description="3D skin microrelief by multispectral photometric stereo")
+    ap.add_argument("--version", action="version", version=f"napari-skinps {__version__}")
+    ap.add_argument("--debug", action="store_true", help="show the full traceback of an error")
+    sub = ap.add_subparsers(dest="command", required=True, metavar="COMMAND")
+
+    def recon_options(p):
+        p.add_argument("--channel", choices=CHANNEL_CHOICES, default=None, action="append", dest="channels",
+                       help="channel to reconstruct (repeatable; default: all stored channels)")
+        p.add_argument("--integrator", choices=_integrators(), default="auto",
+                       help="normal integration: fft (Frankot–Chellappa), dct (Poisson, Neumann), lsq (masked "
+                            "least squares); auto (default): lsq when a mask leaves pixels out, else dct")
+        p.add_argument("--robust", action="store_true", help="robust PS estimator (many lights, highlights)")
+        p.add_argument("--dark-fraction", type=float, default=None, metavar="F",
+                       help="shadow threshold as a fraction of each pixel's brightest light (default 0.05; "
+                            "0 keeps every positive value)")
+        p.add_argument("--overwrite", action="store_true", help="replace an existing output folder")
+        p.add_argument("--no-figures", action="store_true", help="skip the PNG figures")
+        p.add_argument("-q", "--quiet", action="store_true", help="no progress lines")
+
+    p = sub.add_parser("demo", help="reconstruct the bundled synthetic skin sample")
+    p.add_argument("-o", "--output", type=Path, default=Path("skinps-demo"), help="output folder (default ./skinps-demo)")
+    recon_options(p)
+
+    p.add_argument("--napari", action="store_true", help="then open the sample in napari and reconstruct it there")
+
+    p = sub.add_parser("view", help="open napari with an acquisition and the Reconstruction dock, and run it")
+    p.add_argument("path", type=Path, nargs="?", help="acquisition (default: the bundled sample)")
+    p.add_argument("--integrator", choices=_integrators(), default="auto")
+    p.add_argument("--robust", action="store_true")
+    p.add_argument("--no-run", action="store_true", help="only open; press Run in the dock yourself")
+    p.add_argument("--3d", dest="open_3d", action="store_true", help="also open the PyVista 3D window")
+    p.add_argument("--lights", type=Path, help="lights file for an image folder")
+    p.add_argument("--pixel-size-mm", type=float)
+
+    p = sub.add_parser("reconstruct", help="reconstruct an acquisition per colour channel")
+    p.add_argument("path", type=Path, help=".skinps.tif file, DiLiGenT folder, UW list .txt, or image folder")
+    p.add_argument("-o", "--output", type=Path, required=True, help="output folder")
+    p.add_argument("--lights", type=Path, help="lights file for an image folder")
+    p.add_argument("--pixel-size-mm", type=float, help="override / set the pixel size (mm)")
+    recon_options(p)
+
+    p = sub.add_parser("info", help="describe an acquisition")
+    p.add_argument("path", type=Path)
+
+    p = sub.add_parser("convert", help="import an acquisition into the .skinps.tif format")
+    p.add_argument("path", type=Path)
+    p.add_argument("-o", "--output", type=Path, required=True)
+    p.add_argument("--lights", type=Path, help="lights file for an image folder")
+    p.add_argument("--pixel-size-mm", type=float)
+    p.add_argument("--subject-id", default=None, help="pseudonymous subject ID (never a name)")
+    p.add_argument("--body-site", default=None)
+    p.add_argument("--overwrite", action="store_true")
+
+    p = sub.add_parser("render", help="render a synthetic skin acquisition with ground truth")
+    p.add_argument("-o", "--output", type=Path, required=True)
+    p.add_argument("--size", type=int, default=1000, help="image side in pixels (default 1000)")
+    p.add_argument("--field-mm", type=float, default=65.0, help="field of view side in mm (default 65)")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--bit-depth", type=int, choices=(8, 16), default=8)
+    for eff in ("shadows", "interreflection", "subsurface", "specular", "noise"):
+        p.add_argument(f"--no-{eff}", action="store_true", help=f"switch {eff} off")
+    p.add_argument("--overwrite", action="store_true")
+
+    for name, module in _command_modules().items():
+        module.add_parser(sub)
+    return ap
+
+
+def _command_modules() -> dict:
+    """``napari_skinps.cli.commands.<name>`` modules, each one CLI command (``a_b`` is the command ``a-b``; kept light:
+    heavy imports inside run)."""
+    import importlib
+    import pkgutil
+
+    from . import commands
+
+    return {m.name: importlib.import_module(f"{commands.__name__}.{m.name}")
+            for m in sorted(pkgutil.iter_modules(commands.__path__), key=lambda m: m.name)
+            if not m.name.startswith("_")}
+
+
+def _channels(args) -> str | list[str]:
+    chans = args.channels or ["all"]
+    return "all" if "all" in chans else list(dict.fromkeys(chans))
+
+
+def _load(path: Path, args):
+    from ..io.native import detect_format, load_acquisition
+
+    kwargs = {}
+    if getattr(args, "lights", None) is not None:
+        if detect_format(path) not in ("folder", "uw_psm"):
+            raise ValueError(f"--lights applies to image folders and UW list files, not {path}")
+        kwargs["lights_file"] = args.lights
+    acq = load_acquisition(path, **kwargs)
+    if getattr(args, "pixel_size_mm", None) is not None:
+        acq = acq.with_pixel_size(args.pixel_size_mm)
+    return acq
+
+
+def _run_reconstruction(acq, args, source: str, inputs=()) -> int:
+    from ..io.figures import write_figures
+    from ..reconstruction.pipeline import DEFAULT_DARK_FRACTION, reconstruct, summary_text, write_reconstruction
+
+    progress = _Progress(args.quiet)
+    dark = DEFAULT_DARK_FRACTION if args.dark_fraction is None else args.dark_fraction
+    rec = reconstruct(acq, channels=_channels(args), integrator=args.integrator, robust=args.robust,
+                      dark_fraction=dark, progress=progress)
+    progress("writing outputs", 1.0)
+    out = write_reconstruction(rec, args.output, overwrite=args.overwrite, source=source, inputs=inputs,
+                               figures=None if args.no_figures else write_figures)
+    print(f"wrote {len(rec.results)} channel(s) to {out.resolve()}  (report: {out.resolve() / 'report.json'})")
+    print(summary_text(rec))
+    return 0
+
+
+def _info(args) -> int:
+    acq = _load(args.path, args)
+    m = acq.metadata
+    print(f"{args.path}: {acq.n_lights} lights × channels {', '.join(acq.channels)}, "
+          f"{acq.shape[1]}×{acq.shape[0]} px, {acq.images.dtype}")
+    print(f"  pixel size: {acq.pixel_size_mm} mm" if acq.pixel_size_mm else "  pixel size: unknown (heights in px)")
+    print(f"  mask: {int(acq.mask.sum())} px" if acq.mask is not None else "  mask: none")
+    print(f"  subject {m.subject_id or '-'}, site {m.body_site or '-'}, date {m.date or '-'}, device {m.device or '-'}")
+    print(f"  ground truth: {'yes' if acq.ground_truth is not None else 'no'}")
+    return 0
+
+
+def _convert(args) -> int:
+    from ..io.native import write_acquisition
+
+    acq = _load(args.path, args)
+    changes = {k: v for k, v in (("subject_id", args.subject_id), ("body_site", args.body_site)) if v is not None}
+    if changes:
+        import dataclasses
+
+        acq = acq.replace(metadata=dataclasses.replace(acq.metadata, **changes))
+    out = write_acquisition(acq, args.output, overwrite=args.overwrite)
+    print(f"wrote {out.resolve()}")
+    return 0
+
+
+def _render(args) -> int:
+    from ..io.native import write_acquisition
+    from ..synthetic.rendering import SkinSampleSettings, render_skin_sample
+
+    if args.size < 16:
+        raise ValueError(f"--size {args.size} is too small (need ≥ 16 px)")
+    if args.field_mm <= 0:
+        raise ValueError(f"--field-mm {args.field_mm} must be > 0")
+    settings = SkinSampleSettings(
+        shape=(args.size, args.size), pixel_size_mm=args.field_mm / args.size, seed=args.seed,
+        bit_depth=args.bit_depth, **{eff: not getattr(args, f"no_{eff}") for eff in
+                                     ("shadows", "interreflection", "subsurface", "specular", "noise")})
+    out = write_acquisition(render_skin_sample(settings), args.output, overwrite=args.overwrite)
+    print(f"wrote {out.resolve()}")
+    return 0
+
+
+def _view(acq, args) -> int:
+    try:
+        import napari
+        from qtpy import QtCore  # noqa: F401  (a Qt binding is needed for the viewer)
+    except Exception as exc:  # noqa: BLE001
+        raise OSError(f"napari cannot start ({exc}); install a Qt binding: pip install 'napari-skinps[pyqt6]'")
+    from .._widgets.launch import open_viewer
+
+    open_viewer(acq, run=not getattr(args, "no_run", False), integrator=args.integrator,
+                robust=args.robust, open_3d=getattr(args, "open_3d", False))
+    napari.run()
+    return 0
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = _parser().parse_args(argv)
+    try:
+        if args.command == "demo":
+            from ..synthetic.sample import SAMPLE_PATH, load_sample
+
+            acq = load_sample()
+            code = _run_reconstruction(acq, args, source=SAMPLE_PATH.name)
+            return _view(acq, args) if args.napari else code
+        if args.command == "view":
+            from ..synthetic.sample import load_sample
+
+            return _view(_load(args.path, args) if args.path else load_sample(), args)
+        if args.command == "reconstruct":
+            _Progress(args.quiet)(f"reading {args.path}", 0.0)
+            return _run_reconstruction(_load(args.path, args), args, source=args.path.name, inputs=(args.path,))
+        builtin = {"info": _info, "convert": _convert, "render": _render}
+        if args.command in builtin:
+            return builtin[args.command](args)
+        return _command_modules()[args.command.replace("-", "_")].run(args)  # module specular_table: specular-table
+    except KeyboardInterrupt:
+        print("skinps: interrupted; nothing was written", file=sys.stderr)
+        return 130
+    except Exception as exc:  # noqa: BLE001 (one line for the user; --debug for the traceback)
+        if args.debug:
+            raise
+        msg = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
+        if not isinstance(exc, (ValueError, OSError, KeyError)):
+            msg = f"{type(exc).__name__}: {msg}"
+        path = getattr(args, "path", None)
+        if path is not None and str(path) not in msg and path.name not in msg:
+            msg = f"{path}: {msg}"
+        print(f"skinps: error: {msg}", file=sys.stderr)
+        return 1
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())

@@ -1,0 +1,11 @@
+"""Photometric stereo: normals and albedo per colour channel, gradients, integration to height, the reconstruction pipeline.
+
+Modules
+-------
+::
+
+    gradients           Conversions between unit surface normals and surface gradients.
+    integration         Normal integration: height maps from surface gradients (p, q).
+    photometric_stereo  Lambertian photometric stereo: surface normals and albedo from K images under known lights.
+    pipeline            The reconstruction pipeline shared by the CLI and the napari dock: acquisition → per-channel ...
+"""

@@ -1,0 +1,343 @@
+"""The reconstruction pipeline shared by the CLI and the napari dock: acquisition → per-channel normals → heights.
+
+Public objects
+--------------
+ChannelResult         normals, albedo, height and timings of one colour channel.
+Reconstruction        the results of every requested channel plus parameters, timings and versions.
+reconstruct           run photometric stereo and integration per channel.
+evaluate              errors against the acquisition's ground truth (angular, height RMS).
+summary_text          per-channel timings and errors as text (CLI output, dock results label).
+write_reconstruction  write the public output layout (see README "Output layout") atomically.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import platform
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Callable
+
+import numpy as np
+
+from .. import __version__
+from ..acquisition import CHANNELS, DERIVED_GREY, Acquisition
+from .integration import INTEGRATORS, IntegrationError, integrate
+from .photometric_stereo import NormalMap, PhotometricStereoError, photometric_stereo
+from ..validation.metrics import angular_error_deg, height_rms, relief
+
+__all__ = [
+    "DEFAULT_DARK_FRACTION",
+    "INTEGRATOR_CHOICES",
+    "RELIEF_SIGMA_MM",
+    "ChannelResult",
+    "Reconstruction",
+    "evaluate",
+    "reconstruct",
+    "resolve_integrator",
+    "summary_text",
+    "write_reconstruction",
+]
+
+#: ``"auto"`` (masked least squares on a partial mask, else DCT) and every registered integrator.
+INTEGRATOR_CHOICES = ("auto", *INTEGRATORS)
+#: Shadow threshold of the pipeline: observations ≤ 5 % of the pixel's reference brightness are rejected
+#: (see :func:`~napari_skinps.reconstruction.photometric_stereo.photometric_stereo`); with 4 lights at 40° an unshadowed
+#: skin facet is at least ~25 % of its brightest light, a cast or attached shadow keeps only ambient or
+#: interreflected light.
+DEFAULT_DARK_FRACTION = 0.05
+#: Form removed before the "relief" errors of :func:`evaluate`: Gaussian σ in mm (wrinkles are < 1 mm wide).
+RELIEF_SIGMA_MM = 2.0
+_PS_LABEL = {"lsq": "least squares", "robust": "robust (trimmed + Tukey IRLS)"}
+
+#: progress callback: (message, fraction done in [0, 1])
+Progress = Callable[[str, float], None]
+
+
+@dataclass(frozen=True, eq=False)
+class ChannelResult:
+    """Reconstruction of one channel.
+
+    Attributes
+    ----------
+    channel : str
+    normal_map : NormalMap
+        Unit normals (H, W, 3) camera frame, albedo (H, W), valid mask, lights used per pixel.
+    height : (H, W) float32 ndarray
+        Height, NaN outside the valid mask, zero mean inside; in ``height_unit``.
+    height_unit : {"mm", "px"}
+    timings_s : dict
+        Wall time per step (``"photometric_stereo"``, ``"integration"``) in seconds.
+    integrator : str
+        The integration method used (what ``"auto"`` resolved to).
+    """
+
+    channel: str
+    normal_map: NormalMap
+    height: np.ndarray
+    height_unit: str
+    timings_s: dict = field(default_factory=dict)
+    integrator: str = ""
+
+    @property
+    def normals(self) -> np.ndarray:
+        return self.normal_map.normals
+
+    @property
+    def albedo(self) -> np.ndarray:
+        return self.normal_map.albedo
+
+    @property
+    def mask(self) -> np.ndarray:
+        return self.normal_map.mask
+
+
+@dataclass(frozen=True, eq=False)
+class Reconstruction:
+    """Per-channel results of one acquisition and how they were made."""
+
+    results: dict[str, ChannelResult]
+    pixel_size_mm: float | None
+    parameters: dict
+    timings_s: dict
+    acquisition: Acquisition
+
+    @property
+    def channels(self) -> tuple[str, ...]:
+        return tuple(self.results)
+
+    def __getitem__(self, channel: str) -> ChannelResult:
+        return self.results[channel]
+
+
+def resolve_integrator(integrator: str, mask: np.ndarray | None) -> str:
+    """The integrator ``"auto"`` stands for: ``"lsq"`` when ``mask`` leaves pixels out, else ``"dct"``.
+
+    FFT and DCT integrate the whole rectangle and treat pixels outside the mask as flat, which bends the
+    height near the mask's edge; masked least squares uses only the pixels inside.
+    """
+    if integrator not in INTEGRATOR_CHOICES:
+        raise ValueError(f"integrator {integrator!r} is unknown; choose one of {list(INTEGRATOR_CHOICES)}")
+    if integrator != "auto":
+        return integrator
+    return "lsq" if mask is not None and not mask.all() else "dct"
+
+
+def reconstruct(acq: Acquisition, *, channels="all", integrator: str = "auto", robust: bool = False,
+                dark_fraction: float = DEFAULT_DARK_FRACTION, progress: Progress | None = None) -> Reconstruction:
+    """Photometric stereo and normal integration for each requested channel.
+
+    Parameters
+    ----------
+    acq : Acquisition
+    channels : "all", str or sequence of str
+        ``"all"`` = every stored channel; ``"grey"`` is derived from red, green, blue.
+    integrator : {"auto", "fft", "dct", "lsq"}
+        Normal integration method (see :mod:`napari_skinps.reconstruction.integration`); ``"auto"``: :func:`resolve_integrator`
+        per channel (its valid mask).
+    robust : bool
+        Use the robust PS estimator (for many lights with shadows and highlights) instead of least squares.
+    dark_fraction : float
+        Shadow threshold, a fraction of each pixel's reference brightness; observations at or below it are
+        rejected while at least 3 lights remain. Saturated observations are always rejected. 0 keeps every
+        positive observation (the textbook estimator).
+    progress : callable(message, fraction), optional
+
+    Returns
+    -------
+    Reconstruction
+    """
+    resolve_integrator(integrator, None)  # validate the name before any work
+    from ..calibration.file import ensure_calibrated
+
+    acq = ensure_calibrated(acq)  # the calibration the acquisition names, applied once (no-op without one)
+    names = acq.resolve_channels(channels)
+    report = progress or (lambda msg, frac: None)
+    method = "robust" if robust else "lsq"
+    unit = "mm" if acq.pixel_size_mm else "px"
+    results: dict[str, ChannelResult] = {}
+    t_all = time.perf_counter()
+    n_steps = 2 * len(names)
+    for i, ch in enumerate(names):
+        report(f"{ch}: photometric stereo", (2 * i) / n_steps)
+        t0 = time.perf_counter()
+        try:
+            nmap = photometric_stereo(acq.normalised_stack(ch), acq.light_dirs, mask=acq.mask, method=method,
+                                      saturated=acq.saturated(ch), dark_fraction=dark_fraction, channel=ch)
+            if not nmap.mask.any():
+                raise PhotometricStereoError("no pixel has 3 usable lights (images too dark or saturated?)")
+            t1 = time.perf_counter()
+            used = resolve_integrator(integrator, nmap.mask)
+            report(f"{ch}: integration ({used})", (2 * i + 1) / n_steps)
+            p, q = nmap.gradients()
+            height = integrate(p, q, method=used, mask=nmap.mask, pixel_size_mm=acq.pixel_size_mm)
+        except (PhotometricStereoError, IntegrationError) as exc:
+            raise type(exc)(f"channel {ch}: {exc}") from exc
+        t2 = time.perf_counter()
+        results[ch] = ChannelResult(ch, nmap, height, unit, {"photometric_stereo": t1 - t0, "integration": t2 - t1},
+                                    integrator=used)
+    report("done", 1.0)
+    params = {"channels": list(names), "integrator": integrator,
+              "integrators_used": {ch: r.integrator for ch, r in results.items()}, "ps_method": method,
+              "dark_fraction": dark_fraction, "height_unit": unit}
+    return Reconstruction(results, acq.pixel_size_mm, params, {"total": time.perf_counter() - t_all}, acq)
+
+
+def evaluate(rec: Reconstruction) -> dict[str, dict]:
+    """Errors of each channel against the acquisition's ground truth (empty dict when there is none).
+
+    Returns per channel: ``mean_angular_error_deg``, ``median_angular_error_deg`` and, when a true height
+    exists, in the height unit: ``height_rms`` (mean offset removed), ``height_rms_plane`` (best-fit plane
+    removed) and ``relief_rms`` with ``relief_rms_truth``: the error and the size of the microrelief after
+    removing the Gaussian-smoothed form (σ = :data:`RELIEF_SIGMA_MM`) from both — the form (e.g. forehead
+    curvature) dominates ``height_rms`` while wrinkles are what the study is about.
+    The true height is in the acquisition's unit (mm with a pixel size, else px), like the reconstruction's.
+    """
+    gt = rec.acquisition.ground_truth
+    if gt is None:
+        return {}
+    out = {}
+    sigma_px = RELIEF_SIGMA_MM / rec.pixel_size_mm if rec.pixel_size_mm else 30.0
+    true_relief = None if gt.height_mm is None else relief(gt.height_mm, sigma_px=sigma_px)
+    for ch, res in rec.results.items():
+        mask = res.mask if gt.mask is None else (res.mask & gt.mask)
+        entry = {}
+        if gt.normals is not None:
+            err = angular_error_deg(res.normals, gt.normals, mask)
+            entry["mean_angular_error_deg"] = float(np.nanmean(err))
+            entry["median_angular_error_deg"] = float(np.nanmedian(err))
+        if gt.height_mm is not None:
+            entry["height_rms"] = height_rms(res.height, gt.height_mm, mask, remove="piston")
+            entry["height_rms_plane"] = height_rms(res.height, gt.height_mm, mask, remove="plane")
+            rel = relief(res.height, sigma_px=sigma_px)
+            entry["relief_rms"] = height_rms(rel, true_relief, mask, remove="none")
+            entry["relief_rms_truth"] = float(np.sqrt(np.nanmean(np.where(mask, true_relief, np.nan) ** 2)))
+            entry["height_unit"] = res.height_unit
+        out[ch] = entry
+    return out
+
+
+def summary_text(rec: Reconstruction, errors: dict | None = None) -> str:
+    """Per-channel timings and, with ground truth, errors, one channel per line (+ an indented error line).
+
+    ``errors`` defaults to :func:`evaluate` of ``rec``; pass it when already computed.
+    """
+    errors = evaluate(rec) if errors is None else errors
+    ps = _PS_LABEL.get(rec.parameters.get("ps_method"), rec.parameters.get("ps_method"))
+    lines = [f"{len(rec.channels)} channel(s) in {rec.timings_s.get('total', 0):.2f} s — PS: {ps}, "
+             f"integrator: {rec.parameters.get('integrator')}"]
+    for ch in rec.channels:
+        t = rec[ch].timings_s
+        lines.append(f"{ch}: PS {1e3 * t.get('photometric_stereo', 0):.0f} ms, "
+                     f"integration ({rec[ch].integrator}) {1e3 * t.get('integration', 0):.0f} ms, "
+                     f"valid px {int(rec[ch].mask.sum())}")
+        e = errors.get(ch, {})
+        parts = []
+        if "mean_angular_error_deg" in e:
+            parts.append(f"mean angular error {e['mean_angular_error_deg']:.2f}°")
+        if "height_rms" in e:
+            u = e.get("height_unit", "")
+            parts.append(f"height RMS {e['height_rms']:.3g} {u}")
+            k, ru = (1e3, "µm") if u == "mm" else (1.0, u)  # the relief is tens of µm: say it in µm
+            parts.append(f"relief RMS {k * e['relief_rms']:.3g} {ru} (true relief {k * e['relief_rms_truth']:.3g} {ru})")
+        if parts:
+            lines.append("    " + ", ".join(parts))
+    return "\n".join(lines)
+
+
+def _versions() -> dict:
+    import importlib.metadata as md
+
+    out = {"napari-skinps": __version__, "python": platform.python_version()}
+    for pkg in ("numpy", "scipy", "scikit-image", "tifffile", "opencv-python-headless"):
+        try:
+            out[pkg] = md.version(pkg)
+        except md.PackageNotFoundError:
+            pass
+    return out
+
+
+_FIGURES = ("albedo.png", "normals.png", "height.png", "relief.png", "error.png")
+
+
+def _looks_like_output(folder: Path) -> bool:
+    """A folder written by :func:`write_reconstruction` (its report names us; only our entries inside)."""
+    try:
+        report = json.loads((folder / "report.json").read_text())
+    except (OSError, ValueError):
+        return False
+    known = {"report.json", *_FIGURES, *CHANNELS, DERIVED_GREY}
+    return "napari-skinps" in (report.get("software") or {}) and all(p.name in known for p in folder.iterdir())
+
+
+def _check_output_dir(out_dir: Path, *, overwrite: bool, protect) -> None:
+    from ..io.output import check_output_folder
+
+    check_output_folder(out_dir, overwrite=overwrite, inputs=protect,
+                        not_ours=lambda d: None if _looks_like_output(d) else "other files in it")
+
+
+def write_reconstruction(rec: Reconstruction, out_dir: str | os.PathLike, *, overwrite: bool = False,
+                         source: str = "", inputs=(), extra_report: dict | None = None,
+                         figures: Callable[[Reconstruction, Path], list[str]] | None = None) -> Path:
+    """Write the public output layout into ``out_dir`` (see README "Output layout").
+
+    ``out_dir/<channel>/normals.npy`` (H, W, 3) float32, ``albedo.tif`` float32, ``height.tif`` float32 (pixel
+    size in the resolution tags, unit in its description), ``n_lights.tif`` uint16, ``mask.png``;
+    ``out_dir/report.json``. Everything is written into a temporary folder beside ``out_dir`` and renamed into
+    place at the end, so a failure leaves nothing half-written. Safety: a non-empty ``out_dir`` is refused
+    unless ``overwrite``; even then only a previous napari-skinps output folder is replaced (swapped out,
+    then deleted), never a folder holding anything else, one of ``inputs``, or the working/home folder.
+
+    Returns the resolved output folder.
+    """
+    import cv2
+    import tifffile
+
+    from ..io.jsonio import json_text
+    from ..io.native import write_height_tiff
+    from ..io.output import output_folder
+
+    out_dir = Path(out_dir).resolve()
+    _check_output_dir(out_dir, overwrite=overwrite, protect=inputs)  # before the work: fail fast
+    with output_folder(out_dir, overwrite=overwrite, inputs=inputs,
+                       not_ours=lambda d: None if _looks_like_output(d) else "other files in it") as tmp:
+        for ch, res in rec.results.items():
+            d = tmp / ch
+            d.mkdir()
+            np.save(d / "normals.npy", res.normals.astype(np.float32))
+            tifffile.imwrite(d / "albedo.tif", res.albedo.astype(np.float32), compression="zlib")
+            write_height_tiff(d / "height.tif", res.height, pixel_size_mm=rec.pixel_size_mm, unit=res.height_unit,
+                              extra={"channel": ch, "integrator": res.integrator})
+            tifffile.imwrite(d / "n_lights.tif", res.normal_map.n_lights.astype(np.uint16), compression="zlib")
+            if not cv2.imwrite(str(d / "mask.png"), res.mask.astype(np.uint8) * 255):
+                raise OSError(f"could not write {d / 'mask.png'}")
+        acq = rec.acquisition
+        report = {
+            "software": _versions(),
+            "created": time.strftime("%Y-%m-%dT%H:%M:%S%z"),
+            "input": {"source": source or acq.metadata.source, "shape": list(acq.shape),
+                      "n_lights": acq.n_lights, "channels": list(acq.channels), "dtype": str(acq.images.dtype),
+                      "pixel_size_mm": acq.pixel_size_mm, "metadata": acq.metadata.to_dict()},
+            "parameters": rec.parameters,
+            "calibration": acq.metadata.extra.get("calibration_applied"),
+            "height_unit": rec.parameters.get("height_unit"),
+            "timings_s": {"total": rec.timings_s.get("total"),
+                          **{ch: r.timings_s for ch, r in rec.results.items()}},
+            "channels": {ch: {"valid_pixels": int(r.mask.sum()),
+                              "height_range": [float(np.nanmin(r.height)), float(np.nanmax(r.height))],
+                              "mean_lights_used": float(r.normal_map.n_lights[r.mask].mean()),
+                              "integrator": r.integrator}
+                         for ch, r in rec.results.items()},
+            "errors_vs_ground_truth": evaluate(rec),
+            "relief_sigma_mm": RELIEF_SIGMA_MM,
+        }
+        if extra_report:
+            report.update(extra_report)
+        if figures is not None:
+            report["figures"] = figures(rec, tmp)
+        (tmp / "report.json").write_text(json_text(report), encoding="utf-8")
+    return out_dir
+

@@ -1,0 +1,491 @@
+"""Per-ROI measurement of a height map: ISO 25178 areal parameters, fractal dimension and wrinkle statistics.
+
+Public objects
+--------------
+MeasurementSettings   frozen record: form removal, λs / λc cut-offs (mm), segmentation method + parameters,
+                      parameter families, fractal methods, wrinkle-to-ROI membership rule.
+measure               height map (+ ROIs, optional labels) -> MeasurementReport.
+MeasurementReport     frozen record: one RoiMeasurement per ROI, the per-wrinkle table, labels, settings, metadata.
+RoiMeasurement        frozen record: ROI geometry (mm), ``values`` / ``units`` / ``groups`` of every number.
+FORM_CHOICES          ``"none"``, ``"plane"``, ``"polynomial"`` (F-operator, :func:`napari_skinps.roughness.filters.remove_form`).
+MEMBERSHIP_RULES      wrinkle-to-ROI rules ``"centroid"`` / ``"overlap"`` (from :mod:`napari_skinps.wrinkles.membership`).
+ROI_QUANTITIES        name -> (group, unit) of the non-ISO per-ROI numbers (area, wrinkles, fractal fits).
+MeasurementError      raised for invalid inputs (a ``ValueError``).
+
+Pipeline (ISO 25178-3 specification operator, per ROI = evaluation area)
+------------------------------------------------------------------------
+1. Valid pixels: finite heights inside the optional ``mask`` (NaN heights are invalid, never zero) and inside
+   the ROI (:func:`napari_skinps.roi.roi_mask`: pixel centres inside the polygon, clipped to the map).
+2. F-operator: least-squares plane / polynomial fitted on the ROI's valid pixels only and subtracted.
+3. S-filter (λs, low-pass) and L-filter (λc, high-pass), ISO 16610-61 Gaussians (thesis eq. 4.2) applied with the
+   ROI as mask (masked normalised convolution: no data from outside the ROI enter). Both -> S-L surface
+   (band-pass); λc only -> S-L surface without S-filter; λs only -> S-F surface; neither -> the F-surface.
+4. :func:`napari_skinps.roughness.areal.areal_parameters` and both fractal estimators on that surface.
+5. Wrinkles: :func:`napari_skinps.wrinkles.segmentation.segment_wrinkles` on the whole map restricted to the union of the
+   ROIs (or the caller's ``labels``), then :func:`napari_skinps.wrinkles.metrics.measure_wrinkles` on the heights.
+   A wrinkle belongs to an ROI by the ``membership`` rule: ``"centroid"`` (default) -- the pixel nearest to the
+   wrinkle's centroid (mean row, col of its pixels) lies in the ROI; ``"overlap"`` -- at least half of its pixels
+   lie in the ROI. Count, density (wrinkles per cm² of valid ROI area) and totals (length, volume) use the member
+   wrinkles; the area fraction is the share of the ROI's valid pixels that are wrinkle pixels (any wrinkle).
+
+Errors: an ROI with fewer than 16 valid pixels ("all-invalid"), a cut-off larger than the shorter side of the
+bounding box of an ROI's valid pixels (names the ROI, its size and the cut-off), a labels array whose shape differs
+from the map, a missing pixel size.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import numbers
+import os
+from dataclasses import dataclass, field
+from types import MappingProxyType
+from typing import Mapping
+
+import numpy as np
+from scipy import fft
+
+from ..errors import SkinpsError
+from .. import __version__
+from .filters import areal_filter, remove_form
+from .fractal import FRACTAL_METHODS, fractal_dimension
+from ..roi import ROI, roi_mask
+from .result import RoughnessError
+from .areal import AREAL_FAMILIES, AREAL_PARAMETERS, areal_parameters
+from ..wrinkles.segmentation import SEGMENTATION_METHODS
+from ..wrinkles.membership import MEMBERSHIP_RULES, label_geometry, wrinkle_roi_numbers
+
+__all__ = ["FORM_CHOICES", "MEMBERSHIP_RULES", "ROI_QUANTITIES", "MeasurementError", "MeasurementReport",
+           "MeasurementSettings", "RoiMeasurement", "measure"]
+
+#: F-operator choices; ``"none"`` keeps the heights as they are.
+FORM_CHOICES = ("none", "plane", "polynomial")
+
+#: per-ROI numbers besides the ISO 25178-2 parameters: name -> (group, unit).
+ROI_QUANTITIES = {
+    "area": ("area", "mm2"), "n_valid": ("area", "px"), "valid_fraction": ("area", "%"),
+    "wrinkle_count": ("wrinkles", "1"), "wrinkle_density": ("wrinkles", "1/cm2"),
+    "wrinkle_area_fraction": ("wrinkles", "%"), "wrinkle_total_length": ("wrinkles", "mm"),
+    "wrinkle_total_volume": ("wrinkles", "mm3"),
+}
+for _m in FRACTAL_METHODS:
+    ROI_QUANTITIES.update({f"D_{_m}": ("fractal", "1"), f"D_{_m}_r_squared": ("fractal", "1"),
+                           f"D_{_m}_scale_min": ("fractal", "mm"), f"D_{_m}_scale_max": ("fractal", "mm")})
+
+_MIN_VALID = 16  # fewer valid pixels cannot give slopes, ACF or a material-ratio curve worth reporting
+
+
+class MeasurementError(SkinpsError, ValueError):
+    """Invalid input to :func:`measure`; the message names the argument / ROI and the problem."""
+
+
+def _opt_positive(name, v):
+    if v is None:
+        return None
+    if isinstance(v, bool) or not isinstance(v, numbers.Real) or not math.isfinite(v) or v <= 0:
+        raise MeasurementError(f"{name} must be a positive number of mm or None, got {v!r}")
+    return float(v)
+
+
+@dataclass(frozen=True)
+class MeasurementSettings:
+    """How :func:`measure` turns a height map into numbers.
+
+    Parameters
+    ----------
+    form : {"none", "plane", "polynomial"}
+        F-operator fitted per ROI (default ``"plane"``).
+    form_degree : int
+        Total degree for ``form="polynomial"`` (1..6, default 2).
+    short_cutoff_mm : float or None
+        λs (S-filter nesting index, mm): Gaussian low-pass removing wavelengths shorter than λs (noise).
+    cutoff_mm : float or None
+        λc (L-filter nesting index, mm): Gaussian high-pass removing wavelengths longer than λc (form, waviness).
+        Must not exceed the shorter side of any ROI.
+    segmentation : str
+        ``"none"`` or a method of :data:`napari_skinps.wrinkles.segmentation.SEGMENTATION_METHODS` (default "watershed").
+    segmentation_params : SegmentationParams or dict or None
+        Parameters of the segmentation (mm); ``None`` = its defaults.
+    families : tuple of str or None
+        Areal parameter families (:data:`napari_skinps.roughness.areal.AREAL_FAMILIES`); ``None`` = all.
+    fractal_methods : tuple of str
+        Fractal estimators (:data:`napari_skinps.roughness.fractal.FRACTAL_METHODS`); ``()`` = none.
+    membership : {"centroid", "overlap"}
+        Wrinkle-to-ROI rule (:data:`MEMBERSHIP_RULES`, module docstring).
+    wrinkle_reference_cutoff_mm : float or None
+        Cut-off of the reference surface for wrinkle depths; ``None`` = the default of
+        :func:`napari_skinps.wrinkles.metrics.measure_wrinkles` (2.5 mm: closer-fitting than the segmentation's 5 mm
+        high-pass, whose wider reference made depths up to 6 % too deep on rendered skin).
+
+    Raises
+    ------
+    MeasurementError
+        Any invalid value (names the field and lists the valid choices).
+    """
+
+    form: str = "plane"
+    form_degree: int = 2
+    short_cutoff_mm: float | None = None
+    cutoff_mm: float | None = None
+    segmentation: str = "watershed"
+    segmentation_params: object = None
+    families: tuple | None = None
+    fractal_methods: tuple = tuple(FRACTAL_METHODS)
+    membership: str = "centroid"
+    wrinkle_reference_cutoff_mm: float | None = None
+
+    def __post_init__(self):
+        if self.form not in FORM_CHOICES:
+            raise MeasurementError(f"form must be one of {', '.join(FORM_CHOICES)}, got {self.form!r}")
+        d = self.form_degree
+        if isinstance(d, bool) or not isinstance(d, numbers.Integral) or not 1 <= d <= 6:
+            raise MeasurementError(f"form_degree must be an integer in 1..6, got {d!r}")
+        ls = _opt_positive("short_cutoff_mm (λs)", self.short_cutoff_mm)
+        lc = _opt_positive("cutoff_mm (λc)", self.cutoff_mm)
+        _opt_positive("wrinkle_reference_cutoff_mm", self.wrinkle_reference_cutoff_mm)
+        if ls is not None and lc is not None and not ls < lc:
+            raise MeasurementError(f"short_cutoff_mm (λs = {ls} mm) must be smaller than cutoff_mm (λc = {lc} mm)")
+        methods = ("none", *SEGMENTATION_METHODS)
+        if self.segmentation not in methods:
+            raise MeasurementError(f"segmentation must be one of {', '.join(methods)}, got {self.segmentation!r}")
+        if self.families is not None:
+            fams = tuple(self.families)
+            bad = [f for f in fams if f not in AREAL_FAMILIES]
+            if bad or not fams:
+                raise MeasurementError(f"families {list(fams)!r} invalid; choose from {', '.join(AREAL_FAMILIES)}")
+            object.__setattr__(self, "families", fams)
+        fm = tuple(self.fractal_methods)
+        bad = [m for m in fm if m not in FRACTAL_METHODS]
+        if bad:
+            raise MeasurementError(f"unknown fractal method(s) {bad}; valid: {', '.join(FRACTAL_METHODS)}")
+        object.__setattr__(self, "fractal_methods", fm)
+        if self.membership not in MEMBERSHIP_RULES:
+            raise MeasurementError(f"membership must be one of {', '.join(MEMBERSHIP_RULES)}, "
+                                   f"got {self.membership!r}")
+        p = self.segmentation_params
+        if p is not None and not isinstance(p, dict) and not dataclasses.is_dataclass(p):
+            raise MeasurementError(f"segmentation_params must be a SegmentationParams, a dict or None, "
+                                   f"got {type(p).__name__}")
+
+    def to_dict(self) -> dict:
+        """JSON-ready description, with the filter terminology of ISO 25178-3."""
+        p = self.segmentation_params
+        params = dataclasses.asdict(p) if dataclasses.is_dataclass(p) else (dict(p) if p else None)
+        surface = {(True, True): "S-L (band-pass λs-λc)", (False, True): "S-L (high-pass λc, no S-filter)",
+                   (True, False): "S-F (low-pass λs)", (False, False): "F (form removed only)"}
+        return {"form": self.form, "form_degree": self.form_degree if self.form == "polynomial" else None,
+                "S_filter_short_cutoff_mm": self.short_cutoff_mm, "L_filter_cutoff_mm": self.cutoff_mm,
+                "surface": surface[(self.short_cutoff_mm is not None, self.cutoff_mm is not None)],
+                "filter": "ISO 16610-61 areal Gaussian, masked normalised convolution",
+                "segmentation": self.segmentation, "segmentation_params": params,
+                "families": list(self.families or AREAL_FAMILIES), "fractal_methods": list(self.fractal_methods),
+                "membership": self.membership, "wrinkle_reference_cutoff_mm": self.wrinkle_reference_cutoff_mm}
+
+
+@dataclass(frozen=True, eq=False)
+class RoiMeasurement:
+    """Numbers of one ROI.
+
+    Parameters
+    ----------
+    roi : ROI
+        Geometry (pixel coordinates); ``vertices_mm`` holds them in mm.
+    vertices_mm : (N, 2) ndarray
+        ``(row_mm, col_mm)`` vertices.
+    values, units, groups : Mapping[str, ...]
+        Every per-ROI number by name (ISO names for the areal parameters; :data:`ROI_QUANTITIES` for the rest),
+        its unit and its group (``"area"``, ``"height"``, ``"hybrid"``, ``"spatial"``, ``"functional"``,
+        ``"fractal"``, ``"wrinkles"``). NaN = not computable (see ``warnings``).
+    wrinkle_labels : tuple of int
+        Labels of the member wrinkles.
+    notes : Mapping[str, object]
+        Computation notes of the areal parameters (``Str_upper_bound``, ``Std_spectrum_peak_deg``, ...).
+    clipped : bool
+        The ROI extended beyond the map and was clipped.
+    warnings : tuple of str
+    """
+
+    roi: ROI
+    vertices_mm: np.ndarray
+    values: Mapping[str, float]
+    units: Mapping[str, str]
+    groups: Mapping[str, str]
+    wrinkle_labels: tuple = ()
+    notes: Mapping[str, object] = field(default_factory=dict)
+    clipped: bool = False
+    warnings: tuple = ()
+
+    @property
+    def name(self) -> str:
+        return self.roi.name
+
+    def __getitem__(self, name: str) -> float:
+        try:
+            return self.values[name]
+        except KeyError:
+            raise KeyError(f"ROI {self.name!r} has no value {name!r}; available: {', '.join(self.values)}") from None
+
+
+@dataclass(frozen=True, eq=False)
+class MeasurementReport:
+    """Result of :func:`measure`.
+
+    Parameters
+    ----------
+    rois : tuple of RoiMeasurement
+    wrinkles : Mapping[str, (n,) ndarray]
+        Per-wrinkle columns of :func:`napari_skinps.wrinkles.metrics.measure_wrinkles` plus ``"label"`` and ``"rois"``
+        (the names of the ROIs the wrinkle belongs to, ``";"``-separated).
+    wrinkle_units : Mapping[str, str]
+    labels : (H, W) int32 ndarray or None
+        Wrinkle labels used (0 = background), None when segmentation is off and no labels were given.
+    settings : MeasurementSettings
+    pixel_size_mm : float
+    shape : (int, int)
+    metadata : dict
+        Acquisition metadata passed by the caller (the report writer keeps only non-identifying fields).
+    labels_source : str
+        ``"given"`` (caller's labels, e.g. hand-corrected), the segmentation method that made them, or ``"none"``.
+    software_version : str
+    warnings : tuple of str
+        All warnings (clipped ROIs, parameters that could not be computed).
+    """
+
+    rois: tuple
+    wrinkles: Mapping[str, np.ndarray]
+    wrinkle_units: Mapping[str, str]
+    labels: np.ndarray | None
+    settings: MeasurementSettings
+    pixel_size_mm: float
+    shape: tuple
+    metadata: dict = field(default_factory=dict)
+    labels_source: str = "none"
+    software_version: str = __version__
+    warnings: tuple = ()
+
+    def roi(self, name: str) -> RoiMeasurement:
+        """The :class:`RoiMeasurement` called ``name``."""
+        for r in self.rois:
+            if r.name == name:
+                return r
+        raise KeyError(f"no ROI {name!r}; ROIs: {', '.join(r.name for r in self.rois)}")
+
+
+# --- helpers ------------------------------------------------------------------------------------------------
+def _check_inputs(height_mm, pixel_size_mm, mask, labels):
+    if pixel_size_mm is None:
+        raise MeasurementError("pixel_size_mm is missing: the map's pixel size (mm) is needed for every "
+                               "parameter; pass pixel_size_mm= (CLI: --pixel-size-mm)")
+    dx = _opt_positive("pixel_size_mm", pixel_size_mm)
+    z = np.asarray(height_mm)
+    if z.ndim != 2 or min(z.shape) < 2 or not np.issubdtype(z.dtype, np.number) or np.iscomplexobj(z):
+        raise MeasurementError(f"height_mm must be a real (H, W) array with H, W >= 2, got shape {z.shape}, "
+                               f"dtype {z.dtype}")
+    z = z.astype(np.float64)
+    valid = np.isfinite(z)
+    if mask is not None:
+        mask = np.asarray(mask)
+        if mask.shape != z.shape:
+            raise MeasurementError(f"mask shape {mask.shape} does not match height_mm shape {z.shape}")
+        valid &= mask.astype(bool)
+    if labels is not None:
+        labels = np.asarray(labels)
+        if labels.shape != z.shape:
+            raise MeasurementError(f"labels shape {labels.shape} does not match height_mm shape {z.shape}; "
+                                   f"use the Labels layer drawn on this height map")
+        if not np.issubdtype(labels.dtype, np.integer) or (labels.size and labels.min() < 0):
+            raise MeasurementError(f"labels must be non-negative integers (0 = background), got dtype "
+                                   f"{labels.dtype}")
+        labels = labels.astype(np.int32, copy=False)
+    return z, valid, dx, labels
+
+
+def _check_cutoffs(rm, valid_roi, dx, settings):
+    rows, cols = np.flatnonzero(valid_roi.any(axis=1)), np.flatnonzero(valid_roi.any(axis=0))
+    h_mm, w_mm = (rows[-1] - rows[0] + 1) * dx, (cols[-1] - cols[0] + 1) * dx
+    for label, lam in (("cutoff_mm (λc)", settings.cutoff_mm), ("short_cutoff_mm (λs)", settings.short_cutoff_mm)):
+        if lam is not None and lam > min(h_mm, w_mm):
+            raise MeasurementError(f"{label} = {lam:g} mm is larger than ROI {rm.roi.name!r} "
+                                   f"({h_mm:.3g} × {w_mm:.3g} mm of valid pixels); use a cut-off below "
+                                   f"{min(h_mm, w_mm):.3g} mm or a larger ROI")
+    return (slice(int(rows[0]), int(rows[-1]) + 1), slice(int(cols[0]), int(cols[-1]) + 1))
+
+
+def _scale_limited(z, valid, dx, settings):
+    """F-operator then S-/L-filter on a cropped ROI (NaN outside ``valid``)."""
+    zf = np.where(valid, z, np.nan)
+    if settings.form != "none":
+        zf = remove_form(zf, method=settings.form, degree=settings.form_degree, mask=valid)
+    ls, lc = settings.short_cutoff_mm, settings.cutoff_mm
+    if lc is not None:
+        kind = "bandpass" if ls is not None else "highpass"
+        zf = areal_filter(zf, cutoff_mm=lc, short_cutoff_mm=ls, kind=kind, pixel_size_mm=dx, mask=valid)
+    elif ls is not None:
+        zf = areal_filter(zf, cutoff_mm=ls, kind="lowpass", pixel_size_mm=dx, mask=valid)
+    return zf
+
+
+def _fractal_values(sl, ok, dx, methods, name):
+    values, warns = {}, []
+    for m in methods:
+        try:
+            fr = fractal_dimension(sl, pixel_size_mm=dx, method=m, mask=ok)
+            vals = (fr.D, fr.r_squared, *fr.scale_range_mm)
+        except RoughnessError as exc:
+            vals = (math.nan,) * 4
+            warns.append(f"ROI {name!r}: fractal dimension ({m}) not computed: {exc}")
+        values.update(zip((f"D_{m}", f"D_{m}_r_squared", f"D_{m}_scale_min", f"D_{m}_scale_max"), vals))
+    return values, warns
+
+
+def _segment(z, valid, union, dx, settings):
+    from ..wrinkles.segmentation import SegmentationParams, segment_wrinkles
+
+    p = settings.segmentation_params
+    params = SegmentationParams(**p) if isinstance(p, dict) else p
+    return segment_wrinkles(np.where(valid, z, np.nan), pixel_size_mm=dx, method=settings.segmentation,
+                            params=params, mask=valid & union)
+
+
+def _wrinkle_table(z, valid, labels, dx, settings):
+    from ..wrinkles.metrics import WRINKLE_COLUMNS, measure_wrinkles
+
+    kw = {}
+    if settings.wrinkle_reference_cutoff_mm is not None:
+        kw["reference_cutoff_mm"] = settings.wrinkle_reference_cutoff_mm
+    cols = measure_wrinkles(np.where(valid, z, np.nan), labels, pixel_size_mm=dx, mask=valid, **kw)
+    return {k: np.asarray(v) for k, v in cols.items()}, dict(WRINKLE_COLUMNS)
+
+
+def _areal_numbers(z, roi_ok, box, dx, settings, name):
+    """Area, ISO 25178-2 and fractal numbers of one ROI -> (values, groups, notes, warnings)."""
+    sub_ok = roi_ok[box]
+    sl = _scale_limited(z[box], sub_ok, dx, settings)
+    ok = sub_ok & np.isfinite(sl)
+    # the ACF / spectra are large FFTs: let scipy.fft use every core for this call only (scoped context)
+    with fft.set_workers(os.cpu_count() or 1):
+        ar = areal_parameters(sl, pixel_size_mm=dx, mask=ok, families=settings.families)
+    values, groups = {}, {}
+    for fam in settings.families or AREAL_FAMILIES:
+        for k in AREAL_FAMILIES[fam][1]:
+            values[k], groups[k] = ar.values[k], fam
+    fv, warns = _fractal_values(sl, ok, dx, settings.fractal_methods, name)
+    values.update(fv)
+    notes = {k: v for k, v in ar.settings.items()
+             if k in ("Str_upper_bound", "Std_spectrum_peak_deg", "acf_threshold", "p_percent", "q_percent")}
+    return values, groups, notes, warns
+
+
+def _whole_map(shape) -> ROI:
+    """The default ROI: the rectangle through the outer pixel edges (every pixel centre inside)."""
+    h, w = shape[0] - 0.5, shape[1] - 0.5
+    return ROI([[-0.5, -0.5], [-0.5, w], [h, w], [h, -0.5]], kind="rectangle", name="map")
+
+
+def _roi_masks(rois, valid, dx, settings):
+    rois = list(rois)
+    if not rois or not all(isinstance(r, ROI) for r in rois):
+        raise MeasurementError("rois must be a non-empty sequence of napari_skinps.roi.ROI (or None)")
+    names = [r.name for r in rois]
+    if len(set(names)) != len(names):
+        raise MeasurementError(f"ROI names must be unique, got {names}")
+    out = []
+    for r in rois:
+        rm = roi_mask(r, valid.shape)
+        n_ok = int(np.count_nonzero(rm.mask & valid))
+        if n_ok < _MIN_VALID:
+            raise MeasurementError(f"ROI {r.name!r} has {n_ok} valid pixel(s) of {rm.n_pixels} (NaN heights or "
+                                   f"outside the mask); need at least {_MIN_VALID}. Move the ROI onto valid skin")
+        out.append((rm, _check_cutoffs(rm, rm.mask & valid, dx, settings)))
+    return out
+
+
+# --- measure ------------------------------------------------------------------------------------------------
+def measure(height_mm, *, pixel_size_mm: float, rois=None, labels=None,
+            settings: MeasurementSettings = MeasurementSettings(), mask=None,
+            metadata: dict | None = None) -> MeasurementReport:
+    """Measure areal parameters, fractal dimension and wrinkles of a height map per ROI.
+
+    Parameters
+    ----------
+    height_mm : (H, W) array_like of float
+        Height map in mm (z toward the camera); NaN = invalid pixel.
+    pixel_size_mm : float
+        Pixel pitch in mm (square pixels). ``None`` raises: every parameter needs it.
+    rois : sequence of ROI, optional
+        Evaluation areas (:mod:`napari_skinps.roi`); default: one rectangle ``"map"`` through the outer pixel
+        edges (every pixel).
+    labels : (H, W) int array_like, optional
+        Wrinkle labels (0 = background, e.g. a hand-corrected napari Labels layer). When given, no automatic
+        segmentation runs; otherwise ``settings.segmentation`` decides.
+    settings : MeasurementSettings
+        Form removal, cut-offs, segmentation, families, membership rule.
+    mask : (H, W) array_like of bool, optional
+        Valid pixels of the reconstruction (e.g. the skin mask); combined with the finite heights.
+    metadata : dict, optional
+        Acquisition metadata (subject ID, site, date, ...), copied into the report.
+
+    Returns
+    -------
+    MeasurementReport
+
+    Raises
+    ------
+    MeasurementError
+        Missing pixel size, bad shapes (height, mask, labels), an ROI whose pixels are all invalid or too few
+        (< 16), a cut-off larger than an ROI.
+    RoiError
+        Empty ROI, ROI entirely outside the map.
+
+    Examples
+    --------
+    >>> from napari_skinps.roi import rectangle
+    >>> y, x = np.mgrid[:200, :200] * 0.01
+    >>> z = 0.01 * np.sin(2 * np.pi * x / 0.5)
+    >>> rep = measure(z, pixel_size_mm=0.01, rois=[rectangle(0, 0, 1.99, 1.99, pixel_size_mm=0.01)],
+    ...               settings=MeasurementSettings(form="none", segmentation="none", fractal_methods=()))
+    >>> round(rep.rois[0]["Sa"] / (2 * 0.01 / np.pi), 2)   # sinusoid: Sa = 2A/π
+    1.0
+    """
+    if not isinstance(settings, MeasurementSettings):
+        raise MeasurementError(f"settings must be a MeasurementSettings, got {type(settings).__name__}")
+    z, valid, dx, labels = _check_inputs(height_mm, pixel_size_mm, mask, labels)
+    masks = _roi_masks([_whole_map(z.shape)] if rois is None else rois, valid, dx, settings)
+    source = "none" if labels is None else "given"
+    if labels is None and settings.segmentation != "none":
+        source = settings.segmentation
+        union = np.logical_or.reduce([rm.mask for rm, _ in masks])
+        labels = _segment(z, valid, union, dx, settings)
+    table, units = ({}, {}) if labels is None else _wrinkle_table(z, valid, labels, dx, settings)
+    table["label"] = np.asarray(table.get("label", []), dtype=np.int64)
+    units["label"] = "1"
+    geometry = label_geometry(labels, table["label"]) if table["label"].size else None
+    rule = MEMBERSHIP_RULES[settings.membership]
+    members = {int(i): [] for i in table["label"]}
+    results, all_warnings = [], []
+    for rm, box in masks:
+        roi_ok = rm.mask & valid
+        n_ok = int(np.count_nonzero(roi_ok))
+        values = {"area": n_ok * dx * dx, "n_valid": float(n_ok), "valid_fraction": 100.0 * n_ok / rm.n_pixels}
+        areal, groups, notes, warns = _areal_numbers(z, roi_ok, box, dx, settings, rm.roi.name)
+        values.update(areal)
+        member_ids = ()
+        if labels is not None:
+            wv, member_ids = wrinkle_roi_numbers(rm.mask, roi_ok, labels, table, geometry, rule, values["area"])
+            values.update(wv)
+            for i in member_ids:
+                members[i].append(rm.roi.name)
+        units_r = {k: ROI_QUANTITIES[k][1] if k in ROI_QUANTITIES else AREAL_PARAMETERS[k] for k in values}
+        groups = {k: groups.get(k) or ROI_QUANTITIES[k][0] for k in values}
+        warns = ([rm.warning] if rm.warning else []) + warns
+        results.append(RoiMeasurement(roi=rm.roi, vertices_mm=rm.roi.vertices_mm(dx), values=values,
+                                      units=units_r, groups=groups, wrinkle_labels=member_ids, notes=notes,
+                                      clipped=rm.clipped, warnings=tuple(warns)))
+        all_warnings += warns
+    table["rois"] = np.array([";".join(members[int(i)]) for i in table["label"]], dtype=object)
+    units["rois"] = ""
+    return MeasurementReport(rois=tuple(results), wrinkles=MappingProxyType(table),
+                             wrinkle_units=MappingProxyType(units), labels=labels, settings=settings,
+                             pixel_size_mm=dx, shape=tuple(z.shape), metadata=dict(metadata or {}),
+                             labels_source=source, warnings=tuple(all_warnings))

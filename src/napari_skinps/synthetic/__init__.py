@@ -1,0 +1,12 @@
+"""Synthetic skin: height fields, light transport, rendering (also with polarisers), the bundled sample.
+
+Modules
+-------
+::
+
+    light_transport      Light-transport building blocks of the synthetic renderer (Qt-free, vectorised).
+    rendering            Deterministic synthetic renderer of skin height fields under distant lights (Qt-free, vectorised).
+    rendering_polarised  Renders with linear polarisers on the LEDs and an analyser on the camera (parallel and crossed).
+    sample               The bundled sample acquisition (Qt-free): a synthetic forehead patch rendered by :mod:`.rendering`.
+    skin_surface         Deterministic synthetic skin height fields: microrelief network, forehead-like wrinkles, smooth ...
+"""

@@ -1,0 +1,12 @@
+"""Accuracy: errors against ground truth, registration of a reference height map, validation against a reference device.
+
+Modules
+-------
+::
+
+    metrics              Accuracy measures against ground truth: angular error of normals, residual of heights.
+    reference            Accuracy against a reference device (thesis §4.6.1, §4.7.1; Tables 4.1, 4.2, 4.5–4.7).
+    reference_io         Files of the reference validation: reference heights, marker files, study manifests, output folders.
+    registration         Register our height map to a reference device's height map (thesis §4.7.1: markers, ...
+    registration_coarse  Coarse registration and point-cloud helpers for :mod:`napari_skinps.validation.registration` ...
+"""
