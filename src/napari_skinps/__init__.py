@@ -1,13 +1,66 @@
 """napari-skinps: 3D skin microrelief by multispectral photometric stereo.
 
-The computation modules (``acquisition``, ``io``, ``photometric_stereo``, ``integration``, ``rendering``,
-``reflectance``, ``validation``, ``pipeline``) take and return numpy arrays and small dataclasses and import
-neither Qt nor napari. The napari plugin lives in ``napari_skinps._widgets`` and the reader/writer/sample
-modules prefixed with ``_``.
+A curated API for scripts and notebooks (``import napari_skinps as sk``); every name is the function the
+``skinps`` command and the napari docks call. Names are imported on first use, so ``import napari_skinps`` stays
+light (no scipy, OpenCV or Qt until a step needs them).
+
+Acquire and read
+    Acquisition, AcquisitionMetadata, GroundTruth    the acquisition record (K, H, W, C) with lights and metadata
+    load_acquisition, read_acquisition, write_acquisition   own ``.skinps.tif``, DiLiGenT, UW, image folders
+    load_sample, render_skin_sample                  the bundled synthetic forehead patch / a new rendering
+Reconstruct
+    reconstruct, evaluate, write_reconstruction, read_reconstruction    per-channel normals, albedo, height
+Correct, measure, validate
+    correct_interreflection                          wrinkle depth from the red, green, blue reconstructions
+    segment_wrinkles, measure, MeasurementSettings   wrinkles, ISO roughness and wrinkle metrics per ROI
+    parse_roi_spec, rectangle                        the one ROI syntax (``NAME=rect:r0,c0,r1,c1`` in mm)
+    validate_against_reference                       RMS height and normal errors vs a reference device
+Polarisation
+    separate_acquisition, shape_from_specular        specular/diffuse separation, shape from specular
+Errors
+    SkinpsError                                      the root of every error the package raises on purpose
+
+The stage subpackages (``io``, ``calibration``, ``reconstruction``, ``interreflection``, ``wrinkles``,
+``roughness``, ``validation``, ``polarisation``, ``reflectance``, ``synthetic``, ``hardware``, ``cli``) hold
+the rest; docs/ARCHITECTURE.md maps them. The napari plugin is ``_napari`` (reader, writer, sample) and
+``_widgets`` (docks).
 """
+
+from __future__ import annotations
+
+import importlib
 
 __version__ = "0.1.0"
 
 from .acquisition import Acquisition, AcquisitionError, AcquisitionMetadata, GroundTruth  # noqa: E402
+from .errors import SkinpsError  # noqa: E402
 
-__all__ = ["Acquisition", "AcquisitionError", "AcquisitionMetadata", "GroundTruth", "__version__"]
+# name -> module (relative to this package) that defines it; resolved on first access (PEP 562)
+_LAZY = {
+    "load_acquisition": "io.native", "read_acquisition": "io.native", "write_acquisition": "io.native",
+    "load_sample": "synthetic.sample", "render_skin_sample": "synthetic.rendering",
+    "reconstruct": "reconstruction.pipeline", "evaluate": "reconstruction.pipeline",
+    "write_reconstruction": "reconstruction.pipeline", "read_reconstruction": "io.results",
+    "correct_interreflection": "interreflection.correction",
+    "segment_wrinkles": "wrinkles.segmentation",
+    "measure": "roughness.measurement", "MeasurementSettings": "roughness.measurement",
+    "parse_roi_spec": "roi", "rectangle": "roi",
+    "validate_against_reference": "validation.reference",
+    "separate_acquisition": "polarisation.separation", "shape_from_specular": "polarisation.specular_shape",
+}
+
+__all__ = ["Acquisition", "AcquisitionError", "AcquisitionMetadata", "GroundTruth", "SkinpsError", "__version__",
+           *_LAZY]
+
+
+def __getattr__(name: str):
+    module = _LAZY.get(name)
+    if module is None:
+        raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+    value = getattr(importlib.import_module(f".{module}", __name__), name)
+    globals()[name] = value  # later look-ups skip this function
+    return value
+
+
+def __dir__():
+    return sorted(set(globals()) | set(_LAZY))
