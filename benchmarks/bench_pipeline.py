@@ -22,7 +22,7 @@ import cv2
 import numpy as np
 
 from napari_skinps import __version__
-from napari_skinps.reconstruction.pipeline import reconstruct
+from napari_skinps.reconstruction.pipeline import ReconstructionSettings, reconstruct
 from napari_skinps.synthetic.sample import SAMPLE_PATH, load_sample
 
 RGB = ("red", "green", "blue")
@@ -40,17 +40,17 @@ def resized(acq, side: int):
                        pixel_size_mm=acq.pixel_size_mm * acq.shape[1] / side)
 
 
-def time_runs(acq, repeats: int, **kw) -> dict:
-    reconstruct(acq, **kw)  # warm-up: FFT plans, caches, page faults
+def time_runs(acq, repeats: int, settings: ReconstructionSettings) -> dict:
+    reconstruct(acq, settings)  # warm-up: FFT plans, caches, page faults
     walls, steps = [], []
     for _ in range(repeats):
         t0 = time.perf_counter()
-        rec = reconstruct(acq, **kw)
+        rec = reconstruct(acq, settings)
         walls.append(time.perf_counter() - t0)
         steps.append({s: sum(r.timings_s[s] for r in rec.results.values())
                       for s in ("photometric_stereo", "integration")})
     tracemalloc.start()
-    reconstruct(acq, **kw)
+    reconstruct(acq, settings)
     _, peak = tracemalloc.get_traced_memory()
     tracemalloc.stop()
     best = int(np.argmin(walls))
@@ -68,7 +68,7 @@ def main(argv=None) -> int:
     rows = []
     for side in (500, 1000, 2000):
         acq = resized(base, side)
-        r = time_runs(acq, args.repeats, channels=RGB, integrator="dct")
+        r = time_runs(acq, args.repeats, ReconstructionSettings(channels=RGB, integrator="dct"))
         rows.append((side, r))
         print(f"{side}²: median {r['median'] * 1e3:.0f} ms, best {r['best'] * 1e3:.0f} ms, "
               f"peak {r['peak_mib']:.0f} MiB", flush=True)
@@ -79,7 +79,7 @@ def main(argv=None) -> int:
     for label, a, kw in (("lsq PS + fft", acq1k, {"integrator": "fft"}),
                          ("robust PS + dct", acq1k, {"integrator": "dct", "robust": True}),
                          ("lsq PS + masked lsq (disc mask, 79 % of pixels)", disc, {"integrator": "lsq"})):
-        r = time_runs(a, max(2, args.repeats // 3), channels=RGB, **kw)
+        r = time_runs(a, max(2, args.repeats // 3), ReconstructionSettings(channels=RGB, **kw))
         variants.append((label, r))
         print(f"1000² {label}: median {r['median'] * 1e3:.0f} ms", flush=True)
 

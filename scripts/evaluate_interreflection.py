@@ -9,9 +9,10 @@ scattering, Torrance–Sparrow specular, camera noise: the defaults of ``SkinSam
 corrections and reports against the renderer's ground truth:
 
 * RMS height error (µm, mean removed) over the whole patch;
-* wrinkle depth: per wrinkle, median height of a ring 2–6 px outside its FWHM mask minus the 5th percentile
-  inside, on the relief (σ = 2 mm Gaussian form removed) of both the result and the truth; reported as the
-  ratio recovered/true (1 = exact, < 1 too shallow) and the mean absolute depth error (µm);
+* wrinkle depth (:func:`napari_skinps.validation.wrinkle_depth.wrinkle_depths`): per wrinkle, median height
+  of a ring 2–6 px outside its FWHM mask minus the 5th percentile inside, on the relief (σ = 2 mm Gaussian
+  form removed) of both the result and the truth; reported as the ratio recovered/true (1 = exact, < 1 too
+  shallow) and the mean absolute depth error (µm);
 * the segmentation method with its weight calibrated (:func:`napari_skinps.interreflection.weight_calibration.
   calibrate_weight`, truth as the reference) on a separate field, seed ``CALIBRATION_SEED``, never on an
   evaluated one;
@@ -32,14 +33,13 @@ import sys
 from pathlib import Path
 
 import numpy as np
-from scipy import ndimage
 
 from napari_skinps.interreflection.correction import correct_interreflection, gradients_from_reconstruction
 from napari_skinps.interreflection.weight_calibration import calibrate_weight
 from napari_skinps.reconstruction.pipeline import reconstruct
 from napari_skinps.synthetic.light_transport import SUBSURFACE_FRACTION
 from napari_skinps.synthetic.rendering import SkinSampleSettings, SubsurfaceParams, render_skin_sample, skin_surface_for
-from napari_skinps.validation.metrics import relief
+from napari_skinps.validation.wrinkle_depth import wrinkle_depths
 
 CHANNELS = ("red", "green", "blue", "white")
 #: One subsurface fraction for every channel: the renderer's default until 2026-12-15.
@@ -64,17 +64,6 @@ METHODS = {
 #: blue gradients, the case where the integrability term should matter (non-integrable channel differences).
 NOISE_METHODS = {k: v for k, v in METHODS.items() if k.startswith("gradient spread, linear")}
 NOISE_SD = (0.0, 0.1, 0.2)
-
-
-def wrinkle_depths(height, labels, n, sigma_px):
-    """Depth (mm) of each wrinkle on the relief of ``height`` (see the module docstring)."""
-    rel = relief(height, sigma_px=sigma_px)
-    out = []
-    for i in range(1, n + 1):
-        m = labels == i
-        ring = ndimage.binary_dilation(m, iterations=6) & ~ndimage.binary_dilation(m, iterations=2)
-        out.append(np.nanmedian(rel[ring]) - np.nanpercentile(rel[m], 5) if m.sum() >= 20 else np.nan)
-    return np.array(out)
 
 
 def rms_um(h, truth):
@@ -107,8 +96,9 @@ def evaluate_seed(seed, size, ps, methods=METHODS, fractions=None, gradient_nois
     weight (methods whose weight is None are skipped without it).
     """
     surf, rec = _render(seed, size, ps, fractions, **effects)
-    sig = 2.0 / ps
-    true_d = wrinkle_depths(surf.height_mm, surf.wrinkle_labels, surf.n_wrinkles, sig)
+    depths = lambda h: wrinkle_depths(h, surf.wrinkle_labels, pixel_size_mm=ps,  # noqa: E731
+                                      n_wrinkles=surf.n_wrinkles)
+    true_d = depths(surf.height_mm)
     heights = {c: rec[c].height for c in CHANNELS}
     if methods:
         g, mask, _ = gradients_from_reconstruction(rec)
@@ -131,7 +121,7 @@ def evaluate_seed(seed, size, ps, methods=METHODS, fractions=None, gradient_nois
                                                     params=params).height_mm
     rows = {}
     for name, h in heights.items():
-        d = wrinkle_depths(h, surf.wrinkle_labels, surf.n_wrinkles, sig)
+        d = depths(h)
         rows[name] = (rms_um(h, surf.height_mm), float(np.nanmean(d / true_d)),
                       1e3 * float(np.nanmean(np.abs(d - true_d))))
     return rows, true_d

@@ -1,6 +1,7 @@
 #!/usr/bin/env bash
-# Set up napari-skinps on a fresh Debian machine with Python 3.11: system libraries (Qt/OpenGL/X11, Xvfb),
-# a virtual environment in .venv and the package with the given extras. Idempotent; safe to re-run.
+# Set up napari-skinps on a fresh Debian machine with Python 3.11: system libraries (Qt/OpenGL/X11, Xvfb), g++
+# (the tests build the LED firmware for the host), a virtual environment in .venv and the package with the given
+# extras. Idempotent; safe to re-run.
 #   bash scripts/install.sh [EXTRAS]      e.g. EXTRAS=pyqt6 (default) or testing
 set -euo pipefail
 cd "$(dirname "$0")/.."
@@ -11,6 +12,7 @@ apt_packages=(
   python3-venv xvfb xauth libgl1 libegl1 libglib2.0-0 libdbus-1-3 libfontconfig1 libxkbcommon-x11-0
   libxcb-cursor0 libxcb-icccm4 libxcb-keysyms1 libxcb-xinerama0 libxcb-image0 libxcb-randr0
   libxcb-render-util0 libxcb-shape0 libxcb-xfixes0 libxrender1 libxi6
+  g++
 )
 missing=()
 for p in "${apt_packages[@]}"; do

@@ -1,6 +1,6 @@
 #!/usr/bin/env bash
 # Set up (system packages included) and run the whole test suite under a virtual X server.
-#   bash scripts/run-tests.sh [PYTEST_ARGS...]
+#   bash scripts/run-tests.sh [PYTEST_ARGS...]   (everything: no -m filter; the fast subset is -m "not slow")
 set -euo pipefail
 cd "$(dirname "$0")/.."
 bash scripts/install.sh testing

@@ -1,23 +1,86 @@
-"""Shared fixtures of the test suite (keep small)."""
+"""Shared fixtures and the automatic markers of the test suite (keep small).
+
+Markers (registered in ``pyproject.toml``, ``--strict-markers``) are set here, not in the test files:
+
+- ``gui``: everything under ``tests/_widgets`` and any test using ``make_napari_viewer`` or ``qtbot``;
+- ``hardware``: everything under ``tests/hardware`` (simulated controller, camera, host-built firmware);
+- ``real_data``: every test that uses the ``shared_data`` fixture (directly or through another fixture);
+- ``slow``: every ``gui`` test and the node ids matching :data:`SLOW` (measured with ``--durations``), left out
+  of the fast subset ``pytest -m "not slow"``.
+"""
 
 from __future__ import annotations
 
+import fnmatch
 import os
+import warnings
 from pathlib import Path
 
 import pytest
 
+TESTS = Path(__file__).resolve().parent
 #: ``../shared/data`` beside the repository root: the real benchmark data every developer and CI run has.
-SHARED_DATA = Path(__file__).resolve().parents[1].parent / "shared" / "data"
+SHARED_DATA = TESTS.parent.parent / "shared" / "data"
+
+#: Node-id patterns (fnmatch: ``*`` for all parameters; ``[`` opens a set) of the tests that take long, each
+#: ≳ 1.5 s on this 2-core machine (``--durations``): about 90 s of the non-GUI suite. Every GUI test is slow too
+#: (a napari viewer per test, 2–30 s each, ~8 min in all), so ``pytest -m "not slow"`` needs no display.
+SLOW: tuple[str, ...] = (
+    "tests/test_cli.py::test_demo_main_job",
+    "tests/test_sample.py::test_bundled_sample_matches_the_renderer",
+    "tests/test_napari_manifest.py::test_npe2_validate_with_imports",
+    "tests/test_surfalize_oracle.py::*",
+    "tests/test_api.py::test_readme_library_example_runs_on_the_real_ball",
+    "tests/test_segmentation.py::test_renderer_wrinkle_masks_recovered*",
+    "tests/test_real_data.py::test_diligent_ball_through_the_pipeline*",
+    "tests/test_validate_cli.py::test_validate_errors_leave_no_output",
+    "tests/test_validate_cli.py::test_overwrite_replaces_a_previous_validation",
+    "tests/test_validate_cli.py::test_validate_study",
+    "tests/test_calibrate_cli.py::test_each_step_updates_one_file",
+    "tests/test_calibrate_cli.py::test_errors_are_one_line_and_write_nothing",
+    "tests/test_specular_shape.py::test_fit_scale_handles_camera_units",
+    "tests/test_interreflection_calibration.py::test_cli_calibrate_then_reuse_the_weight",
+    "tests/test_io.py::test_diligent_importer_keeps_16_bits",
+    "tests/test_polarisation_cli.py::test_specular_table_from_fitted_outputs_then_used_by_skin_type",
+    "tests/hardware/test_led_controller.py::test_a_resent_pol_turns_the_analyser_once*",
+    "tests/hardware/test_capture.py::test_persistent_fault_keeps_exactly_the_frames_taken*",
+    "tests/test_colour_checker.py::test_detector_finds_the_chart*",
+    "tests/test_interreflection_wrinkle_depth.py::test_comparison_of_a_too_shallow_result",
+    "tests/test_capture_cli.py::test_polarised_simulated_capture_separates_the_true_specular_light*",
+)
 
 
 @pytest.fixture(scope="session")
 def shared_data() -> Path:
     """Folder of the shared real data; skips locally if it is missing, but fails in CI (``CI=true``)."""
     if not SHARED_DATA.is_dir():
-        msg = (f"shared data folder {SHARED_DATA} is missing; it must sit at ../shared/data beside the "
-               "repository root (see ../shared/README.md)")
+        msg = (f"real-data test: shared data folder {SHARED_DATA} is missing; it must sit at ../shared/data beside "
+               "the repository root (see ../shared/README.md); deselect these tests with -m 'not real_data'")
         if os.environ.get("CI") == "true":
             pytest.fail(msg)
         pytest.skip(msg)
     return SHARED_DATA
+
+
+@pytest.hookimpl(tryfirst=True)  # before -m deselects by these markers
+def pytest_collection_modifyitems(config, items):
+    matched = set()
+    for item in items:
+        path = Path(item.path).resolve()
+        parts = path.relative_to(TESTS).parts if path.is_relative_to(TESTS) else ("",)
+        fixtures = set(getattr(item, "fixturenames", ()))
+        gui = parts[0] == "_widgets" or bool(fixtures & {"make_napari_viewer", "qtbot"})
+        if gui:
+            item.add_marker(pytest.mark.gui)
+        if parts[0] == "hardware":
+            item.add_marker(pytest.mark.hardware)
+        if "shared_data" in fixtures:
+            item.add_marker(pytest.mark.real_data)
+        hits = {pattern for pattern in SLOW if fnmatch.fnmatchcase(item.nodeid, pattern)}
+        matched |= hits
+        if gui or hits:
+            item.add_marker(pytest.mark.slow)
+    files = {item.nodeid.partition("::")[0] for item in items}
+    for pattern in SLOW:  # a renamed test would silently join the fast subset
+        if pattern.partition("::")[0] in files and pattern not in matched:
+            warnings.warn(pytest.PytestWarning(f"conftest.SLOW pattern {pattern!r} matches no collected test"))

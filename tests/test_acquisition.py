@@ -1,7 +1,9 @@
+import dataclasses
+
 import numpy as np
 import pytest
 
-from napari_skinps.acquisition import Acquisition, AcquisitionError, AcquisitionMetadata
+from napari_skinps.acquisition import Acquisition, AcquisitionError, AcquisitionMetadata, AcquisitionWarning
 
 from analytic import ring_lights, sphere_acquisition
 
@@ -79,6 +81,37 @@ def test_metadata_round_trip_keeps_unknown_keys_in_extra():
     meta = AcquisitionMetadata.from_dict({"subject_id": "S01", "body_site": "forehead", "skin_type": "II"})
     assert meta.subject_id == "S01" and meta.extra == {"skin_type": "II"}
     assert AcquisitionMetadata.from_dict(meta.to_dict()) == meta
+
+
+@pytest.mark.parametrize("name", ["Jane Doe", "Doe, J.", "O'Brien", "Müller", "-S1", ".hidden", "S" * 33,
+                                  "S01\n", "S01/2"])
+def test_subject_ids_that_could_be_names_are_refused(name):
+    with pytest.raises(AcquisitionError, match=r"subject_id .* pseudonymous code .*never a name"):
+        AcquisitionMetadata(subject_id=name)
+    with pytest.raises(AcquisitionError, match="subject_id"):
+        AcquisitionMetadata.from_dict({"subject_id": name})
+    ok = AcquisitionMetadata(subject_id="S017")
+    with pytest.raises(AcquisitionError, match="subject_id"):
+        dataclasses.replace(ok, subject_id=name)
+    with pytest.raises(AcquisitionError, match="subject_id"):  # the importers' path: a dict as metadata
+        Acquisition(images=_imgs(), channels=("red", "green", "blue"), light_dirs=ring_lights(4),
+                    metadata={"subject_id": name})
+
+
+@pytest.mark.parametrize("code", ["", "S017", "TEST-01", "SYNTH-0001", "s1.left_2", "P" * 32, "0042"])
+def test_pseudonymous_subject_ids_are_accepted(code):
+    assert AcquisitionMetadata(subject_id=code).subject_id == code
+    assert AcquisitionMetadata.from_dict({"subject_id": code}).subject_id == code
+
+
+def test_a_stored_name_is_read_with_a_warning_naming_the_file():
+    with pytest.warns(AcquisitionWarning, match=r"old\.skinps\.tif: subject_id 'Jane Doe'.*--subject-id CODE"):
+        meta = AcquisitionMetadata.from_dict({"subject_id": "Jane Doe", "body_site": "cheek"},
+                                             stored_in="old.skinps.tif")
+    assert meta.subject_id == "Jane Doe" and meta.body_site == "cheek"  # read as stored
+    assert dataclasses.replace(meta, subject_id="S9").subject_id == "S9"  # how convert replaces it
+    with pytest.raises(AcquisitionError, match="subject_id"):
+        dataclasses.replace(meta, body_site="forehead")  # new metadata keeping the name is refused
 
 
 def test_resolve_channels():

@@ -15,7 +15,7 @@ from napari_skinps.calibration.exposure import (
     crosstalk_matrix,
     unmix,
 )
-from napari_skinps.calibration.lights import CalibrationError
+from napari_skinps.calibration.errors import CalibrationError
 
 CORNERS = np.array([[20.0, 16.0], [16.0, 176.0], [124.0, 182.0], [128.0, 12.0]])
 #: Relative sensitivity of the red, green, blue channels to their LED (quantum efficiency × filter × LED).

@@ -20,7 +20,7 @@ from napari_skinps.calibration.file import (
     write_calibration,
 )
 from napari_skinps.calibration.flatfield import flat_field
-from napari_skinps.calibration.lights import CalibrationError
+from napari_skinps.calibration.errors import CalibrationError
 from napari_skinps.calibration.scale import pixel_size_from_ruler
 from napari_skinps.calibration.colour_checker import reference_srgb_linear
 from napari_skinps.calibration.colour_correction import fit_colour_correction

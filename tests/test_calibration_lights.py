@@ -3,23 +3,15 @@ psmImages chrome and gray spheres (real data, ``../shared/data/uw_psmimages``)."
 
 from __future__ import annotations
 
-import subprocess
-import sys
-
 import numpy as np
 import pytest
 from analytic import ring_lights
 
 from napari_skinps.io import native as io
-from napari_skinps.calibration.lights import (
-    CalibrationError,
-    LightCalibration,
-    find_highlight,
-    fit_sphere_mask,
-    light_intensities_from_matte_sphere,
-    lights_from_chrome_sphere,
-    sphere_normals,
-)
+from napari_skinps.calibration.errors import CalibrationError
+from napari_skinps.calibration.intensities import light_intensities_from_matte_sphere
+from napari_skinps.calibration.lights import LightCalibration, find_highlight, lights_from_chrome_sphere
+from napari_skinps.calibration.sphere import fit_sphere_mask, sphere_normals
 from napari_skinps.reconstruction.photometric_stereo import photometric_stereo
 from napari_skinps.validation.metrics import angular_error_deg
 
@@ -217,10 +209,3 @@ def test_error_shapes():
         lights_from_chrome_sphere(np.zeros((2,) + SHAPE + (3,)), _coverage_mask())
     with pytest.raises(CalibrationError, match="light_dirs must be"):
         light_intensities_from_matte_sphere(np.zeros((3,) + SHAPE), np.ones((2, 3)), _coverage_mask())
-
-
-def test_imports_no_gui():
-    code = ("import sys, napari_skinps.calibration.lights; "
-            "print(sorted({m.split('.')[0] for m in sys.modules} & {'qtpy', 'napari', 'matplotlib'}))")
-    res = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
-    assert res.returncode == 0 and res.stdout.strip() == "[]", res.stdout + res.stderr

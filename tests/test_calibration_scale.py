@@ -6,7 +6,7 @@ import cv2
 import numpy as np
 import pytest
 
-from napari_skinps.calibration.lights import CalibrationError
+from napari_skinps.calibration.errors import CalibrationError
 from napari_skinps.calibration.scale import pixel_size_from_checkerboard, pixel_size_from_ruler
 
 

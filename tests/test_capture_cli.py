@@ -28,7 +28,7 @@ def _faulty_server(fault, after):
 
 def test_simulated_capture_writes_a_reconstructable_acquisition(tmp_path, capsys):
     out = tmp_path / "S017_forehead"
-    code = main(["capture", "--simulate", "--subject-id", "S017", "--site", "forehead", "--size", "96",
+    code = main(["capture", "--simulate", "--subject-id", "S017", "--body-site", "forehead", "--size", "96",
                  "--exposure", "red=5000", "blue=9000", "-o", str(out)])
     captured = capsys.readouterr()
     assert code == 0, captured.err
@@ -101,8 +101,10 @@ def test_bad_input_writes_nothing(tmp_path, capsys):
     existing.write_bytes(b"raw")
     assert main(["capture", "--simulate", "--subject-id", "S5", "-o", str(existing)]) == 1
     assert "refusing to overwrite" in capsys.readouterr().err and existing.read_bytes() == b"raw"
-    assert main(["capture", "--simulate", "--subject-id", "Jane Doe", "-o", str(tmp_path / "n")]) == 1
-    assert "--subject-id must be a pseudonymous code" in capsys.readouterr().err
+    for name in ("Jane Doe", "Doe, J.", "O'Brien", "", "-S1", "S" * 33):  # refused before the rig is opened
+        assert main(["capture", "--simulate", f"--subject-id={name}", "-o", str(tmp_path / "n")]) == 1
+        err = capsys.readouterr().err
+        assert "subject" in err and "pseudonymous code" in err and "connecting" not in err, (name, err)
     assert main(["capture", "--port", str(tmp_path / "ttyNONE"), "--subject-id", "S6", "-q",
                  "-o", str(tmp_path / "p")]) == 1
     assert "cannot open port" in capsys.readouterr().err
@@ -198,3 +200,20 @@ def test_analyser_option_needs_a_polarised_capture(tmp_path, capsys):
     assert main(["capture", "--simulate", "--subject-id", "S9", "--analyser", "motor", "-q",
                  "-o", str(tmp_path / "a")]) == 1
     assert "add --polarised" in capsys.readouterr().err and list(tmp_path.iterdir()) == []
+
+
+def test_old_site_spelling_and_registry_choices(tmp_path, capsys):
+    from napari_skinps.hardware.camera import camera_backends
+    from napari_skinps.hardware.sequence import ANALYSER_MODES
+
+    assert main(["capture", "--simulate", "--subject-id", "S_01.b-2", "--site", "cheek", "--size", "32", "-q",
+                 "-o", str(tmp_path / "c")]) == 0
+    assert read_capture(tmp_path / "c.skinps.tif").metadata.body_site == "cheek"
+    with pytest.raises(SystemExit):
+        main(["capture", "--help"])
+    usage = " ".join(capsys.readouterr().out.split())
+    assert "--body-site" in usage and "--site " not in usage  # the old spelling works but is not listed
+    assert "{" + ",".join(ANALYSER_MODES) + "}" in usage and ", ".join(camera_backends()) in usage
+    with pytest.raises(SystemExit) as exit_info:  # an unknown camera backend is a usage error (exit 2)
+        main(["capture", "--simulate", "--subject-id", "S1", "--camera", "vimba:0", "-o", str(tmp_path / "v")])
+    assert exit_info.value.code == 2 and "backend must be one of" in capsys.readouterr().err

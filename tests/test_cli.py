@@ -129,6 +129,43 @@ def test_info_and_convert(sphere_file, tmp_path, capsys):
     assert main(["convert", str(sphere_file), "-o", str(out)]) == 1  # exists
 
 
+def test_convert_refuses_names_and_replaces_an_old_files_name(sphere_file, tmp_path, capsys):
+    import warnings
+
+    from napari_skinps.acquisition import AcquisitionWarning
+
+    for name in ("Jane Doe", "Doe, J.", "O'Brien"):
+        out = tmp_path / "named.skinps.tif"
+        assert main(["convert", str(sphere_file), "-o", str(out), "--subject-id", name, "-q"]) == 1
+        assert "pseudonymous code" in capsys.readouterr().err and not out.exists()
+    # a file written before the rule holds a name: it is read with a warning, convert refuses to copy the name
+    # and replaces it when --subject-id is given
+    old = tmp_path / "old.skinps.tif"
+    acq = io.read_acquisition(sphere_file)
+    meta = acq.metadata.to_dict()
+    with pytest.warns(AcquisitionWarning, match="Jane Doe"):
+        stale = type(acq.metadata).from_dict({**meta, "subject_id": "Jane Doe"}, stored_in="old file")  # as read
+        io.write_acquisition(acq.replace(metadata=stale), old)
+        assert io.read_acquisition(old).metadata.subject_id == "Jane Doe"
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", AcquisitionWarning)
+        assert main(["convert", str(old), "-o", str(tmp_path / "copy.skinps.tif")]) == 1
+        assert "pass --subject-id CODE to replace it" in capsys.readouterr().err
+        assert main(["convert", str(old), "-o", str(tmp_path / "fixed.skinps.tif"), "--subject-id", "S042"]) == 0
+    assert io.read_acquisition(tmp_path / "fixed.skinps.tif").metadata.subject_id == "S042"
+    assert not (tmp_path / "copy.skinps.tif").exists()
+
+
+def test_quiet_on_every_command_that_prints_progress(sphere_file, tmp_path, capsys):
+    assert main(["convert", str(sphere_file), "-o", str(tmp_path / "a.skinps.tif")]) == 0
+    assert "[  0%] reading" in capsys.readouterr().err
+    assert main(["convert", str(sphere_file), "-o", str(tmp_path / "b.skinps.tif"), "-q"]) == 0
+    assert capsys.readouterr().err == ""
+    assert main(["render", "-o", str(tmp_path / "r.skinps.tif"), "--size", "16", "--no-noise", "--quiet"]) == 0
+    captured = capsys.readouterr()
+    assert captured.err == "" and "wrote" in captured.out
+
+
 def test_console_script_runs():
     res = subprocess.run([sys.executable, "-m", "napari_skinps.cli.main", "--version"], capture_output=True, text=True)
     assert res.returncode == 0 and "napari-skinps" in res.stdout
@@ -210,3 +247,16 @@ def test_render_writes_a_synthetic_acquisition_with_ground_truth(tmp_path, capsy
     assert main(["render", "-o", str(out), "--size", "64"]) == 1  # never overwrites
     assert main(["render", "-o", str(tmp_path / "x"), "--size", "4"]) == 1
     assert "--size 4 is too small" in capsys.readouterr().err
+
+
+def test_shared_option_helpers_spell_options_alike():
+    import argparse
+
+    from napari_skinps.cli.main import add_mm_option, quiet_parent
+
+    p = argparse.ArgumentParser(parents=[quiet_parent()])
+    add_mm_option(p, "--reference-pixel-size-mm", old=("--reference-pixel-size",), help="pixel size (mm)")
+    assert p.parse_args(["--reference-pixel-size", "0.028"]).reference_pixel_size_mm == 0.028  # the old spelling
+    assert p.parse_args(["-q", "--reference-pixel-size-mm", "0.5"]).quiet
+    text = p.format_help()
+    assert "--reference-pixel-size-mm MM" in text and "--reference-pixel-size " not in text

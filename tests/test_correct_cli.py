@@ -116,3 +116,23 @@ def test_bad_labels_shape(recon, tmp_path, capsys):
     assert cli.main(["correct", str(src), "--method", "segmentation", "--labels", str(labels),
                      "-o", str(tmp_path / "o")]) == 1
     assert "expected a single-channel 160×160 image" in capsys.readouterr().err
+
+
+def test_choices_from_the_registries_and_quiet(recon, tmp_path, capsys):
+    from napari_skinps.interreflection.correction import CORRECTION_METHODS
+    from napari_skinps.reconstruction.integration import INTEGRATORS
+
+    src, _, _ = recon
+    with pytest.raises(SystemExit):
+        cli.main(["correct", str(src), "--method", "gradient_spread", "--integrator", "poisson", "-o",
+                  str(tmp_path / "x")])
+    err = capsys.readouterr().err
+    assert "invalid choice: 'poisson'" in err and all(name in err for name in ("auto", *INTEGRATORS))
+    with pytest.raises(SystemExit):
+        cli.main(["correct", str(src), "--method", "bogus", "-o", str(tmp_path / "x")])
+    err = capsys.readouterr().err
+    assert "invalid choice: 'bogus'" in err and all(name in err for name in CORRECTION_METHODS)
+    assert cli.main(["correct", str(src), "--method", "gradient_spread", "--integrator", "fft", "-q", "-o",
+                     str(tmp_path / "q")]) == 0
+    out = capsys.readouterr()
+    assert out.out == "" and json.loads((tmp_path / "q" / "correction.json").read_text())["integrator"] == "fft"

@@ -10,15 +10,8 @@ import zipfile
 import numpy as np
 import pytest
 
-from napari_skinps.io.x3p import (
-    X3P_NAMESPACE,
-    ExportError,
-    height_to_mesh,
-    read_x3p,
-    write_ply,
-    write_stl,
-    write_x3p,
-)
+from napari_skinps.io.meshes import height_to_mesh, write_ply, write_stl
+from napari_skinps.io.x3p import X3P_NAMESPACE, ExportError, read_x3p, write_x3p
 
 NS = {"p": X3P_NAMESPACE}
 

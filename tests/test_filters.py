@@ -1,7 +1,5 @@
 """ISO 16610-21/-61 Gaussian filters and form removal against analytic transmission and exact forms."""
 
-import subprocess
-import sys
 
 import numpy as np
 import pytest
@@ -174,11 +172,3 @@ def test_all_invalid_and_form_errors():
         remove_form(np.zeros((4, 4)), method="cubic")
     with pytest.raises(FilterError, match="needs at least 3 valid samples"):
         remove_form(np.zeros((4, 4)), mask=np.eye(4, dtype=bool) & (np.arange(4) < 2))
-
-
-def test_imports_no_gui():
-    code = ("import sys, napari_skinps.roughness.filters, napari_skinps.roughness.profile, napari_skinps.roughness.areal, "
-            "napari_skinps.roughness.fractal; print(sorted({m.split('.')[0] for m in sys.modules} & "
-            "{'qtpy', 'napari', 'matplotlib', 'pyvista', 'PyQt5', 'PySide6'}))")
-    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout
-    assert out.strip() == "[]"

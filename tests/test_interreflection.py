@@ -5,7 +5,6 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from napari_skinps.reconstruction.integration import integrate
 from napari_skinps.interreflection.gradient_spread import _curl, _curl_adjoint
 from napari_skinps.interreflection.correction import (CORRECTION_METHODS, GradientSpreadParams, InterreflectionError,
                                            correct_interreflection, gradients_from_normals,
@@ -192,25 +191,18 @@ def test_gradient_spread_is_the_same_whatever_the_integrator(path):
 def rendered():
     """Seeds 1 and 3 at 256² with interreflection, subsurface scattering (per-channel fraction, the default)
     and specular on, and the wrinkle-depth metric of the evidence script."""
-    import importlib.util
-    from pathlib import Path
-
     from napari_skinps.reconstruction.pipeline import reconstruct
+    from napari_skinps.validation.wrinkle_depth import compare_wrinkle_depths
 
-    spec = importlib.util.spec_from_file_location(
-        "evaluate_interreflection", Path(__file__).parents[1] / "scripts" / "evaluate_interreflection.py")
-    ev = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(ev)
     out = []
     for seed in (1, 3):
         s = SkinSampleSettings(shape=(256, 256), pixel_size_mm=PS, seed=seed, channels=RGB)
         surf = skin_surface_for(s)
         rec = reconstruct(render_skin_sample(s), channels=RGB, integrator="dct")
-        true = ev.wrinkle_depths(surf.height_mm, surf.wrinkle_labels, surf.n_wrinkles, 2.0 / PS)
 
-        def depth_err(h, surf=surf, true=true):
-            d = ev.wrinkle_depths(h, surf.wrinkle_labels, surf.n_wrinkles, 2.0 / PS)
-            return float(np.nanmean(np.abs(d - true)))
+        def depth_err(h, surf=surf):
+            return compare_wrinkle_depths(h, surf.height_mm, surf.wrinkle_labels, pixel_size_mm=PS,
+                                          n_wrinkles=surf.n_wrinkles).mean_abs_error_mm
 
         out.append((surf, rec, depth_err))
     return out

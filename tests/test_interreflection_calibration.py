@@ -3,9 +3,7 @@ it must also help on another (held out), on our grid and through a registered PR
 
 from __future__ import annotations
 
-import importlib.util
 import json
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -16,6 +14,7 @@ from napari_skinps.interreflection.weight_calibration import calibrate_weight, r
 from napari_skinps.io.native import write_height_tiff
 from napari_skinps.reconstruction.pipeline import reconstruct, write_reconstruction
 from napari_skinps.validation.reference import simulate_reference
+from napari_skinps.validation.wrinkle_depth import compare_wrinkle_depths
 from napari_skinps.synthetic.rendering import SkinSampleSettings, render_skin_sample, skin_surface_for
 
 PS = 0.065
@@ -34,12 +33,9 @@ def fields():
 
 def _depth_error_um(h, surf):
     """Mean absolute wrinkle depth error of the evidence script (docs/interreflection-evidence.md)."""
-    spec = importlib.util.spec_from_file_location(
-        "evaluate_interreflection", Path(__file__).parents[1] / "scripts" / "evaluate_interreflection.py")
-    ev = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(ev)
-    depth = lambda z: ev.wrinkle_depths(z, surf.wrinkle_labels, surf.n_wrinkles, 2.0 / PS)  # noqa: E731
-    return 1e3 * float(np.nanmean(np.abs(depth(h) - depth(surf.height_mm))))
+    cmp = compare_wrinkle_depths(h, surf.height_mm, surf.wrinkle_labels, pixel_size_mm=PS,
+                                 n_wrinkles=surf.n_wrinkles)
+    return 1e3 * cmp.mean_abs_error_mm
 
 
 def test_weight_chosen_on_one_field_helps_on_held_out_fields(fields):

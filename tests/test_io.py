@@ -1,6 +1,3 @@
-import json
-import os
-from pathlib import Path
 
 import cv2
 import numpy as np
@@ -9,7 +6,7 @@ import pytest
 from napari_skinps.io import native as io
 from napari_skinps.acquisition import AcquisitionError, AcquisitionMetadata
 
-from analytic import ring_lights, sphere_acquisition
+from analytic import sphere_acquisition
 
 
 @pytest.mark.parametrize("dtype", [np.uint8, np.uint16, np.float32])

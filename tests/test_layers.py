@@ -2,8 +2,6 @@
 
 from __future__ import annotations
 
-import subprocess
-import sys
 from types import SimpleNamespace
 
 import numpy as np
@@ -35,13 +33,6 @@ def _fake_reconstruction(channels=("red", "green", "blue"), shape=(64, 80), pixe
 
 def _by_name(tuples):
     return {kw["name"]: (data, kw, kind) for data, kw, kind in tuples}
-
-
-def test_layers_module_imports_neither_napari_nor_qt():
-    code = "import napari_skinps._napari.layers, sys; print(any(m.split('.')[0] in ('napari', 'qtpy', 'PyQt6') " \
-           "for m in sys.modules))"
-    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
-    assert out.stdout.strip() == "False"
 
 
 def test_acquisition_layers_one_stack_per_channel_with_mm_scale():

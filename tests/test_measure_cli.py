@@ -9,10 +9,9 @@ import pytest
 
 from analytic import sphere_acquisition
 from napari_skinps import cli
-from napari_skinps.cli.commands import measure as measure_cmd
 from napari_skinps.io.x3p import read_x3p, write_x3p
 from napari_skinps.io.native import write_height_tiff
-from napari_skinps.roughness.measurement import MeasurementSettings, measure
+from napari_skinps.roughness.measurement import FORM_CHOICES, MEMBERSHIP_RULES, MeasurementSettings, measure
 from napari_skinps.reconstruction.pipeline import reconstruct, write_reconstruction
 from napari_skinps.io.results import read_reconstruction
 from napari_skinps.wrinkles.segmentation import SEGMENTATION_METHODS
@@ -110,7 +109,7 @@ def test_errors_are_one_line_and_nothing_is_written(sine_tif, tmp_path, capsys):
 
 
 def test_a_failing_output_leaves_no_partial_output(sine_tif, tmp_path, monkeypatch, capsys):
-    from napari_skinps.io import x3p as export
+    from napari_skinps.io import meshes as export
 
     def files():
         return sorted(p.name for p in tmp_path.rglob("*"))  # hidden staging folders included
@@ -147,8 +146,18 @@ def test_a_failing_output_leaves_no_partial_output(sine_tif, tmp_path, monkeypat
     assert "an output would replace the input" in capsys.readouterr().err
 
 
+def _option_choices(command: str) -> dict:
+    """``{dest: choices}`` of a command's options, as argparse holds them."""
+    from napari_skinps.cli.main import _parser
+
+    sub = next(a for a in _parser()._actions if a.dest == "command").choices[command]
+    return {a.dest: a.choices for a in sub._actions if a.choices}
+
+
 def test_pixel_size_option_and_segment_choices_follow_the_registry(tmp_path):
-    assert set(measure_cmd.SEGMENT_CHOICES) == {"none", *SEGMENTATION_METHODS}
+    choices = _option_choices("measure")
+    assert set(choices["segment"]) == {"none", *SEGMENTATION_METHODS}
+    assert set(choices["membership"]) == set(MEMBERSHIP_RULES) and set(choices["form"]) == set(FORM_CHOICES)
     nopx = write_height_tiff(tmp_path / "nopx.tif", np.zeros((32, 32), np.float32) + np.arange(32) * 1e-3,
                              pixel_size_mm=None)
     assert cli.main(["measure", str(nopx), "--pixel-size-mm", "0.05", "--segment", "none", "--form", "none",

@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from test_fractal import fbm_surface
+from test_fractal import CUBE_COUNTING_BIAS_BOUND, fbm_surface
 
 from napari_skinps.roughness.measurement import MeasurementError, MeasurementSettings, measure
 from napari_skinps.synthetic.rendering import SkinSampleSettings, skin_surface_for
@@ -78,11 +78,13 @@ def test_l_and_s_filters_transmit_as_iso_16610_61():
 def test_fractal_dimension_of_fbm_with_fit_range_and_quality():
     z = fbm_surface(256, 2.5, seed=0, sq_mm=0.02)
     r = measure(z, pixel_size_mm=DX, settings=MeasurementSettings(form="none", segmentation="none")).rois[0]
-    assert r["D_power_spectrum"] == pytest.approx(2.5, abs=0.06)
+    # the truth is 2.5; at 256 px (Sq 0.02 mm) the estimate spreads over D - 0.056..D + 0.076 across seeds 0-19
+    assert r["D_power_spectrum"] == pytest.approx(2.5, abs=0.08)
     assert r["D_power_spectrum_r_squared"] > 0.9
     assert 0 < r["D_power_spectrum_scale_min"] < r["D_power_spectrum_scale_max"] <= 256 * DX
-    # cube counting is biased low (fractal.py docstring: D = 2.5 -> 2.22-2.25); measured 2.252 here, ±0.1
-    assert r["D_cube_counting"] == pytest.approx(2.25, abs=0.1) and r.units["D_cube_counting_scale_min"] == "mm"
+    # cube counting is biased low against the truth 2.5 (tests/test_fractal.py: at most 0.35 below at D = 2.5)
+    assert 2.5 - CUBE_COUNTING_BIAS_BOUND[2.5] <= r["D_cube_counting"] < 2.5
+    assert r.units["D_cube_counting_scale_min"] == "mm"
     # too small an ROI for cube counting: NaN and a warning, the rest is still measured
     small = measure(z, pixel_size_mm=DX, rois=[rectangle(0, 0, 39, 39, name="small")],
                     settings=MeasurementSettings(form="none", segmentation="none")).rois[0]
@@ -207,7 +209,7 @@ def test_bad_input_raises_clear_errors():
 
 
 def test_settings_validation_lists_the_choices():
-    with pytest.raises(MeasurementError, match="segmentation must be one of none, watershed, sato"):
+    with pytest.raises(MeasurementError, match="segmentation must be one of watershed, sato, frangi, meijering, none"):
         MeasurementSettings(segmentation="otsu")
     with pytest.raises(MeasurementError, match="form must be one of none, plane, polynomial"):
         MeasurementSettings(form="sphere")

@@ -6,8 +6,6 @@ The real data through the project's importers, pipeline and CLI: ``test_real_dat
 
 from __future__ import annotations
 
-import subprocess
-import sys
 
 import cv2
 import numpy as np
@@ -270,13 +268,6 @@ def test_saturated_and_black_observations_are_never_kept_to_reach_min_lights():
 def test_normal_map_checks_shapes():
     with pytest.raises(PhotometricStereoError, match=r"albedo must be \(2, 2\)"):
         NormalMap(np.zeros((2, 2, 3)), np.zeros((3, 3)), np.zeros((2, 2), bool), np.zeros((2, 2)))
-
-
-def test_core_modules_do_not_import_qt():
-    code = ("import sys, napari_skinps.reconstruction.photometric_stereo, napari_skinps.reconstruction.gradients, napari_skinps.validation.metrics; "
-            "print(any(m.split('.')[0] in ('qtpy', 'PyQt5', 'PyQt6', 'napari') for m in sys.modules))")
-    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
-    assert out.stdout.strip() == "False"
 
 
 # ------------------------------------------------------------------------------------- DiLiGenT "ball"

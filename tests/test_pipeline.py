@@ -84,3 +84,33 @@ def test_progress_reports_monotonic_fractions():
 def test_unknown_integrator_lists_valid_names():
     with pytest.raises(ValueError, match="dct"):
         pipeline.reconstruct(sphere_acquisition(), integrator="poisson")
+
+
+def test_settings_object_keywords_override_it():
+    acq = sphere_acquisition(shape=(64, 64))
+    settings = pipeline.ReconstructionSettings(channels=["red"], integrator="lsq")
+    rec = pipeline.reconstruct(acq, settings)
+    assert rec.settings == settings and rec.settings.channels == ("red",) and rec.channels == ("red",)
+    assert rec.parameters["integrators_used"] == {"red": "lsq"} and rec.parameters["ps_method"] == "lsq"
+    over = pipeline.reconstruct(acq, settings, integrator="fft", robust=True)
+    assert over.settings.channels == ("red",) and over.parameters["integrators_used"] == {"red": "fft"}
+    assert over.parameters["ps_method"] == "robust"
+    for r in (rec, over):  # both against the sphere's true normals (16-bit quantisation: ~0.001°)
+        assert pipeline.evaluate(r)["red"]["mean_angular_error_deg"] < 0.01
+    # the defaults: "auto" picks masked least squares on the sphere's partial mask
+    assert pipeline.reconstruct(acq, channels="red").parameters["integrators_used"] == {"red": "lsq"}
+
+
+def test_settings_refuse_bad_values_before_any_work():
+    from napari_skinps.errors import SkinpsError
+    from napari_skinps.reconstruction.integration import IntegrationError
+    from napari_skinps.reconstruction.photometric_stereo import PhotometricStereoError
+
+    with pytest.raises(IntegrationError, match="choose one of") as err:
+        pipeline.ReconstructionSettings(integrator="poisson")
+    assert isinstance(err.value, SkinpsError)
+    for bad in (1.0, -0.1, float("nan")):
+        with pytest.raises(PhotometricStereoError, match="dark_fraction"):
+            pipeline.ReconstructionSettings(dark_fraction=bad)
+    with pytest.raises(TypeError, match="robst"):
+        pipeline.reconstruct(sphere_acquisition(), robst=True)

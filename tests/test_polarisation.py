@@ -1,54 +1,80 @@
-"""Separation of specular and diffuse light and the degree of polarisation (thesis eq. 5.1)."""
+"""Separation of specular and diffuse light and the degree of polarisation (thesis eq. 5.1), against Malus's law
+and the closed-form Fresnel / Lambert light of a flat plate (tests/polarisation_truth.py)."""
 
 import numpy as np
 import pytest
 
 from napari_skinps.acquisition import Acquisition
 from napari_skinps.polarisation.separation import PolarisationError, polariser_pairs, separate, separate_acquisition
-from napari_skinps.synthetic.rendering import light_ring, skin_surface_for, SkinSampleSettings
+from napari_skinps.reflectance import TorranceSparrowParams
+from napari_skinps.synthetic.rendering import light_ring
 from napari_skinps.synthetic.rendering_polarised import render_polarised
+from polarisation_truth import fresnel_rs_rp, malus
 
 
-@pytest.fixture(scope="module")
-def skin_render():
-    surf = skin_surface_for(SkinSampleSettings(shape=(96, 96), pixel_size_mm=0.065, seed=2))
-    return render_polarised(surf.height_mm, pixel_size_mm=0.065, light_dirs=light_ring(4, 40, 45),
-                            noise=False, bit_depth=None)
+SLANT = 60.0                 # on a flat plate G = 1 up to 60°: the closed form below needs no masking term
+LOBE = TorranceSparrowParams(rho_s=0.5, m=0.4)
+ALBEDO = {"red": 0.6, "green": 0.35, "blue": 0.2}
 
 
-def test_eq_5_1_on_known_components():
-    rng = np.random.default_rng(0)
-    S, M = rng.uniform(0, 0.3, 500), rng.uniform(0.05, 0.6, 500)
-    sep = separate(S + M / 2, M / 2)
-    np.testing.assert_allclose(sep.specular, S, atol=1e-6)
-    np.testing.assert_allclose(sep.diffuse, M, atol=1e-6)
-    np.testing.assert_allclose(sep.dop, S / (S + M), atol=1e-6)
-    assert sep.fractions == {"dark": 0.0, "saturated": 0.0, "negative": 0.0, "invalid": 0.0}
+def _plate(**kw):
+    """Flat plate under s- and p-polarised LEDs (azimuths 0/180: plane of incidence ⟂ the polariser axis y;
+    90/270: ∥), uniform albedo per channel, no interreflection on a plane."""
+    H, W = 24, 32
+    albedo = {c: np.full((H, W), a, np.float32) for c, a in ALBEDO.items()}
+    return render_polarised(np.zeros((H, W), np.float32), pixel_size_mm=0.05, light_dirs=light_ring(4, SLANT, 0),
+                            albedo=albedo, specular=LOBE, interreflection=False, subsurface=False,
+                            polariser_axis=(0, 1, 0), **kw)
 
 
-def test_renderer_components_recovered_noise_free(skin_render):
-    sep = separate_acquisition(skin_render.acquisition)
-    truth_s = skin_render.specular
-    truth_d = skin_render.diffuse + 2 * skin_render.specular_crossed
-    assert np.abs(sep.specular - truth_s).max() < 1e-5
-    assert np.abs(sep.diffuse - truth_d).max() < 1e-5
-    assert np.nanmin(sep.dop) >= 0 and np.nanmax(sep.dop) <= 1
-    # blue skin reflects less diffuse light than red: more polarised (Umov)
-    red, blue = sep.channels.index("red"), sep.channels.index("blue")
-    assert np.nanmean(sep.dop[..., blue]) > 1.3 * np.nanmean(sep.dop[..., red])
+def _plate_truth():
+    """Per light (s, p, s, p): specular S through the parallel analyser, and the diffuse M, in closed form.
+
+    Microfacet normal h at θ/2 from the plate's normal, Fresnel at incidence θ/2: S = ρs R exp(−tan²(θ/2)/m²) /
+    (m² cos⁴(θ/2)) with R = R_s or R_p; nothing specular reaches the crossed analyser (Malus, 90°); M = ρ cos θ.
+    """
+    half = np.deg2rad(SLANT / 2)
+    R_s, R_p = fresnel_rs_rp(half, LOBE.eta)
+    lobe = LOBE.rho_s * np.exp(-np.tan(half) ** 2 / LOBE.m ** 2) / (LOBE.m ** 2 * np.cos(half) ** 4)
+    S = lobe * np.array([R_s, R_p, R_s, R_p])
+    M = {c: a * np.cos(np.deg2rad(SLANT)) for c, a in ALBEDO.items()}
+    return S, M
 
 
-def test_renderer_components_recovered_with_noise_8bit():
-    surf = skin_surface_for(SkinSampleSettings(shape=(96, 96), pixel_size_mm=0.065, seed=2))
-    r = render_polarised(surf.height_mm, pixel_size_mm=0.065, light_dirs=light_ring(4, 40, 45), seed=4,
-                         bit_depth=8, exposure=1.5)
-    sep = separate_acquisition(r.acquisition)
-    scale = 255 * 1.5
-    rel_d = np.abs(sep.diffuse - scale * (r.diffuse + 2 * r.specular_crossed)).mean() / (scale * r.diffuse.mean())
-    assert rel_d < 0.03
-    # mean specular per light is recovered within 15 % although each pixel carries only a few counts
-    mean_s = sep.specular.mean(axis=(1, 2, 3))
-    np.testing.assert_allclose(mean_s, scale * r.specular.mean(axis=(1, 2, 3)), rtol=0.15)
+def test_separation_under_a_polariser_follows_malus_law():
+    """Polarised light at angle α to the parallel analyser: I_par = S cos²α + M/2, I_per = S sin²α + M/2."""
+    rng = np.random.default_rng(1)
+    S, M = rng.uniform(0.05, 0.3, 400), rng.uniform(0.05, 0.6, 400)
+    for alpha_deg in (0.0, 20.0, 35.0):
+        a = np.deg2rad(alpha_deg)
+        sep = separate(malus(S, a) + M / 2, malus(S, np.pi / 2 - a) + M / 2)
+        np.testing.assert_allclose(sep.specular, S * np.cos(2 * a), rtol=1e-5)     # cos²α − sin²α
+        np.testing.assert_allclose(sep.diffuse, M + 2 * S * np.sin(a) ** 2, rtol=1e-5)
+        np.testing.assert_allclose(sep.dop, S * np.cos(2 * a) / (S + M), rtol=1e-5)
+
+
+def test_plate_separates_into_fresnel_specular_and_lambert_diffuse():
+    sep = separate_acquisition(_plate(noise=False, bit_depth=None).acquisition)
+    S, M = _plate_truth()
+    assert S[0] / S[1] > 2.0                                            # s reflects much more than p: a real test
+    for c, ch in enumerate(sep.channels):
+        np.testing.assert_allclose(sep.specular[..., c].mean(axis=(1, 2)), S, rtol=1e-4)
+        np.testing.assert_allclose(sep.diffuse[..., c], M[ch], rtol=1e-4)
+        np.testing.assert_allclose(sep.dop[..., c].mean(axis=(1, 2)), S / (S + M[ch]), rtol=1e-4)
+    # Umov: the darker channel is more polarised
+    dop = np.nanmean(sep.dop, axis=(0, 1, 2))
+    assert dop[sep.channels.index("blue")] > dop[sep.channels.index("green")] > dop[sep.channels.index("red")]
+
+
+def test_plate_separation_with_noise_8bit():
+    exposure = 1.5
+    sep = separate_acquisition(_plate(seed=4, bit_depth=8, exposure=exposure).acquisition)
+    S, M = _plate_truth()
+    scale = 255 * exposure                                              # normalised units per unit radiance
+    for c, ch in enumerate(sep.channels):
+        assert abs(sep.diffuse[..., c].mean() / (scale * M[ch]) - 1) < 0.03
+        # each pixel carries only a few counts of specular light; its mean per light is within 15 %
+        np.testing.assert_allclose(sep.specular[..., c].mean(axis=(1, 2)), scale * S, rtol=0.15)
     for ch, f in sep.fractions.items():
         assert set(f) == {"dark", "saturated", "negative", "invalid"}
         assert 0 <= f["invalid"] < 0.01 and 0 <= f["negative"] < 0.05
@@ -85,10 +111,13 @@ def test_missing_polariser_states():
         polariser_pairs(acq2)
 
 
-def test_separated_acquisitions(skin_render):
-    sep = separate_acquisition(skin_render.acquisition, channels=["green"])
+def test_separated_acquisitions():
+    r = _plate(noise=False, bit_depth=None)
+    sep = separate_acquisition(r.acquisition, channels=["green"])
     spec = sep.specular_acquisition()
     assert spec.n_lights == 4 and spec.channels == ("green",) and spec.polariser == ("none",) * 4
-    assert spec.pixel_size_mm == 0.065 and spec.metadata.extra["polarisation_component"] == "specular"
-    np.testing.assert_allclose(sep.diffuse_specular_acquisition().images,
-                               sep.specular + sep.diffuse, rtol=1e-6)
+    assert spec.pixel_size_mm == 0.05 and spec.metadata.extra["polarisation_component"] == "specular"
+    # I_par + I_per: the images as captured (parallel first, then crossed), without an analyser
+    g = r.acquisition.channels.index("green")
+    both = r.acquisition.images[:4, ..., g] + r.acquisition.images[4:, ..., g]
+    np.testing.assert_allclose(sep.diffuse_specular_acquisition().images[..., 0], both, rtol=1e-6)

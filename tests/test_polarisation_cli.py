@@ -5,6 +5,7 @@ import json
 
 import numpy as np
 import pytest
+import tifffile
 
 from napari_skinps import cli
 from napari_skinps.io.native import read_acquisition, read_height_tiff, write_acquisition
@@ -27,7 +28,7 @@ def acq_path(tmp_path_factory):
 def test_outputs(acq_path, tmp_path):
     path, r = acq_path
     out = tmp_path / "out"
-    code = cli.main(["polarisation", str(path), "-o", str(out), "--roi", "left=0,0,1.6,3.2",
+    code = cli.main(["polarisation", str(path), "-o", str(out), "--roi", "left=rect:0,0,3.15,1.55",
                      "--roi", "right=rect:0,1.6,3.2,3.2", "--shape-from-specular", "--fit-specular", "-q"])
     assert code == 0
     spec = read_acquisition(out / "specular.skinps.tif")
@@ -66,8 +67,11 @@ def test_ward_model_and_errors(acq_path, tmp_path, capsys):
     assert cli.main(["polarisation", str(p2), "-o", str(tmp_path / "x")]) == 1
     assert "no polariser states" in capsys.readouterr().err
     assert not (tmp_path / "x").exists()
+    # ROIs as every command takes them (roi.parse_roi_spec): the old x-first form is refused, a box off the map too
     assert cli.main(["polarisation", str(path), "-o", str(tmp_path / "y"), "--roi", "a=0,0,9,9"]) == 1
-    assert "outside" in capsys.readouterr().err
+    assert "neither 'rect:r0,c0,r1,c1'" in capsys.readouterr().err
+    assert cli.main(["polarisation", str(path), "-o", str(tmp_path / "y"), "--roi", "a=rect:5,5,9,9"]) == 1
+    assert "'a' lies entirely outside" in capsys.readouterr().err and not (tmp_path / "y").exists()
     with pytest.raises(SystemExit):
         cli.main(["polarisation", str(path), "-o", str(tmp_path / "z"), "--model", "cook"])
 
@@ -133,11 +137,21 @@ def test_a_failed_lobe_fit_stops_the_run_and_writes_nothing(tmp_path, capsys):
     assert not out.exists()
 
 
-def test_roi_forms_row_first_as_measure_and_x_first():
-    import argparse
-
-    from napari_skinps.cli.commands.polarisation import _roi
-
-    assert _roi("a=rect:1,2,3,5") == ("a", (2.0, 1.0, 5.0, 3.0)) == _roi("a=2,1,5,3")
-    with pytest.raises(argparse.ArgumentTypeError, match="rect:r0,c0,r1,c1"):
-        _roi("a=rect:3,2,1,5")
+def test_roi_masks_are_those_of_skinps_measure(acq_path, tmp_path, capsys):
+    """``NAME=rect:r0,c0,r1,c1`` (mm, row first) rasterised by pixel centre (roi.py), clipped with a warning: the
+    table's pixel counts are the centres inside each box, counted by hand."""
+    path, _ = acq_path
+    out = tmp_path / "rois"
+    # 64 × 64 px of 0.05 mm; centres at 0, 0.05, ... mm: rows 0.5..1.0 mm → 11 centres, cols 0..0.45 mm → 10
+    assert cli.main(["polarisation", str(path), "-o", str(out), "--roi", "box=rect:0.5,0,1.0,0.45",
+                     "--roi", "edge=rect:3.0,3.0,4.0,4.0", "--channel", "red", "--channel", "green", "-q"]) == 0
+    assert "'edge' extends beyond" in capsys.readouterr().err
+    rows = list(csv.DictReader((out / "umov_table.csv").open()))
+    n = {r["region"]: int(r["n_pixels"]) for r in rows if r["light"] == "0" and r["channel"] == "red"}
+    valid = np.isfinite(tifffile.imread(out / "dop_red.tif")[0])       # the table counts valid pixels only
+    # edge: centres 3.0..3.15 mm → rows/cols 60..63
+    assert n == {"box": int(valid[10:21, 0:10].sum()), "edge": int(valid[60:, 60:].sum())}
+    assert valid[10:21, 0:10].sum() > 100 and valid[60:, 60:].sum() > 12
+    report = json.loads((out / "report.json").read_text())
+    assert [r["name"] for r in report["rois"]] == ["box", "edge"]
+    assert report["rois"][0]["vertices_mm"][2] == pytest.approx([1.0, 0.45])

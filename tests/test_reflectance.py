@@ -1,10 +1,11 @@
-"""Tests of napari_skinps.reflectance.core: Fresnel, Beckmann, masking, Torrance–Sparrow, Lambert, registry."""
+"""Tests of napari_skinps.reflectance: Fresnel, Beckmann, masking, Torrance–Sparrow, Lambert, the registry."""
 
 import numpy as np
 import pytest
 from scipy import integrate
 
 from napari_skinps import reflectance as rf
+from napari_skinps.errors import SkinpsError
 
 
 def _random_unit_upper(n, rng):
@@ -170,10 +171,14 @@ def test_registry():
     np.testing.assert_array_equal(model(normals, [[0.3, 0, 1]], params=p),
                                   rf.torrance_sparrow(normals, [[0.3, 0, 1]], rho_s=0.2, m=0.4))
     assert rf.reflectance_model("lambert")(normals, [0, 0, 1]).shape == (20,)
-    with pytest.raises(ValueError, match="torrance_sparrow"):
+    with pytest.raises(ValueError, match="torrance_sparrow") as err:
         rf.reflectance_model("phong-typo")
-    with pytest.raises(TypeError):
+    assert isinstance(err.value, SkinpsError)
+    with pytest.raises(TypeError) as err:
         model(normals, [0, 0, 1], params=rf.LambertParams())
+    assert isinstance(err.value, rf.ReflectanceError)
+    with pytest.raises(rf.ReflectanceError, match="light_dirs must be"):
+        rf.lambert(normals, [0, 0])
 
 
 def test_params_validation():

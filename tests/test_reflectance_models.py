@@ -1,4 +1,4 @@
-"""Tests of napari_skinps.reflectance.models: Phong, Blinn–Phong, Oren–Nayar, Ward (thesis §3.1).
+"""Tests of the Phong, Blinn–Phong, Oren–Nayar and Ward models of napari_skinps.reflectance (thesis §3.1).
 
 Expected values come from the published formulas written out with angles (not vectors) in this file.
 """
@@ -376,9 +376,11 @@ def test_function_argument_validation():
     assert rm.WardAnisotropicParams(tangent=[0, 1, 0]).tangent == (0.0, 1.0, 0.0)   # stored as a tuple
 
 
-@pytest.mark.parametrize("first", ["reflectance.core", "reflectance.models"])
-def test_either_import_order_registers_everything_without_gui(first):
-    code = (f"import sys, napari_skinps.{first}; from napari_skinps.reflectance import REFLECTANCE_MODELS as R; "
+@pytest.mark.parametrize("first", ["reflectance", "reflectance.registry", "reflectance.ward"])
+def test_importing_the_package_registers_every_model_without_gui(first):
+    # a fresh interpreter: importing any module of the package (even the registry alone) registers every model
+    code = (f"import sys, napari_skinps.{first}; "
+            "from napari_skinps.reflectance.registry import REFLECTANCE_MODELS as R; "
             "print(sorted(R)); print(sorted({m.split('.')[0] for m in sys.modules} & "
             "{'qtpy', 'napari', 'matplotlib', 'pyvista', 'vtk'}))")
     res = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
@@ -386,3 +388,12 @@ def test_either_import_order_registers_everything_without_gui(first):
     names, gui = res.stdout.strip().splitlines()
     assert set(eval(names)) == {"lambert", "torrance_sparrow", *NEW_MODELS}
     assert gui == "[]"
+
+
+def test_registry_imports_no_model_module():
+    import ast
+    from pathlib import Path
+
+    tree = ast.parse(Path(rf.registry.__file__).read_text(encoding="utf-8"))
+    imported = {node.module for node in ast.walk(tree) if isinstance(node, ast.ImportFrom) and node.module}
+    assert not imported & {"lambert", "torrance_sparrow", "phong", "oren_nayar", "ward"}

@@ -12,6 +12,8 @@ from napari_skinps.reflectance import TorranceSparrowParams
 from napari_skinps.synthetic.rendering import (NoiseParams, SkinSampleSettings, light_ring, normals_from_height,
                                      render_height_field, render_skin_sample)
 from napari_skinps.synthetic.skin_surface import SkinSurfaceParams, skin_height_field
+from napari_skinps.errors import SkinpsError
+from napari_skinps.synthetic.errors import SyntheticError
 
 OFF = dict(shadows=False, interreflection=False, subsurface=False, specular=False, noise=False, bit_depth=None)
 
@@ -183,12 +185,21 @@ def test_skin_surface_physical_scale_invariance_and_determinism():
 
 
 def test_surface_params_validation():
-    with pytest.raises(ValueError):
+    with pytest.raises(ValueError, match="wrinkle_depth_mm"):
         SkinSurfaceParams(wrinkle_depth_mm=(0.01, 0.1))
-    with pytest.raises(ValueError):
+    with pytest.raises(ValueError, match="wrinkle_width_mm"):
         SkinSurfaceParams(wrinkle_width_mm=(0.3, 1.5))
-    with pytest.raises(ValueError):
+    with pytest.raises(SyntheticError, match="at least"):  # a SkinpsError and a ValueError
         skin_height_field((1, 10), pixel_size_mm=0.1)
+
+
+def test_render_errors_are_skinps_errors():
+    h = np.zeros((8, 8))
+    with pytest.raises(SkinpsError, match="pixel_size_mm"):
+        render_height_field(h, pixel_size_mm=0.0, light_dirs=light_ring(4))
+    with pytest.raises(TypeError, match="expected bool or NoiseParams") as err:  # keeps TypeError semantics
+        render_height_field(h, pixel_size_mm=0.1, light_dirs=light_ring(4), noise="yes")
+    assert isinstance(err.value, SyntheticError)
 
 
 # ----------------------------------------------------------------------------------- skin sample

@@ -5,18 +5,14 @@ import pytest
 
 from napari_skinps.reflectance import TorranceSparrowParams, fresnel_dielectric
 from napari_skinps.synthetic.rendering import light_ring, render_height_field
+from napari_skinps.polarisation.separation import PolarisationError
 from napari_skinps.synthetic.rendering_polarised import render_polarised, specular_polarisation
+from polarisation_truth import fresnel_rs_rp
 
 
 def _bumps(n=64, ps=0.05):
     y, x = np.mgrid[0:n, 0:n] * ps
     return (0.05 * np.sin(2 * np.pi * x / 1.2) * np.cos(2 * np.pi * y / 0.9)).astype(np.float32)
-
-
-def _fresnel_sp(i, eta):
-    """R_s, R_p from Snell's law and thesis eq. 3.20's sine/tangent form (independent of the module)."""
-    t = np.arcsin(np.sin(i) / eta)
-    return np.sin(i - t) ** 2 / np.sin(i + t) ** 2, np.tan(i - t) ** 2 / np.tan(i + t) ** 2
 
 
 def test_normal_incidence_keeps_polarisation():
@@ -28,11 +24,27 @@ def test_s_and_p_lights_match_fresnel_and_do_not_leak():
     slant = np.deg2rad(40.0)
     L = light_ring(4, 40.0, 0.0)  # azimuths 0, 90, 180, 270; axis y: s-polarised at 0/180, p at 90/270
     f_par, f_cr = specular_polarisation(L, eta=1.38, polariser_axis=(0, 1, 0))
-    rs, rp = _fresnel_sp(slant / 2, 1.38)
+    rs, rp = fresnel_rs_rp(slant / 2, 1.38)
     F = fresnel_dielectric(np.cos(slant / 2), 1.38)
     np.testing.assert_allclose(F, (rs + rp) / 2, rtol=1e-9)
     np.testing.assert_allclose(f_par, [rs / F, rp / F, rs / F, rp / F], rtol=1e-9)
     np.testing.assert_allclose(f_cr, 0, atol=1e-12)
+
+
+@pytest.mark.parametrize("eta", [1.38, 1.5])
+def test_brewster_angle_reflects_no_p_light(eta):
+    """Light and view 2·arctan(η) apart: the facet sees the Brewster angle, where R_p = 0 and F = R_s / 2."""
+    phase = 2 * np.arctan(eta)
+    L = [[np.sin(phase), 0.0, np.cos(phase)]]                   # plane of incidence x–z
+    p_par, p_cr = specular_polarisation(L, eta=eta, polariser_axis=(1, 0, 0))     # polariser in that plane
+    assert p_par[0] + p_cr[0] == pytest.approx(0.0, abs=1e-12)
+    s_par, s_cr = specular_polarisation(L, eta=eta, polariser_axis=(0, 1, 0))     # perpendicular to it
+    assert s_par[0] == pytest.approx(2.0, rel=1e-9) and s_cr[0] == pytest.approx(0.0, abs=1e-12)
+    # slightly off Brewster, p light comes back: R_p / F from the textbook formulas
+    L = [[np.sin(phase - 0.2), 0.0, np.cos(phase - 0.2)]]
+    rs, rp = fresnel_rs_rp(phase / 2 - 0.1, eta)
+    assert sum(specular_polarisation(L, eta=eta, polariser_axis=(1, 0, 0)))[0] == pytest.approx(
+        2 * rp / (rs + rp), rel=1e-9)
 
 
 def test_diagonal_light_leaks_and_averages_to_unpolarised():
@@ -75,5 +87,5 @@ def test_noise_is_seeded_and_quantised():
     c = render_polarised(h, pixel_size_mm=0.05, light_dirs=light_ring(4), seed=8).acquisition
     assert a.images.dtype == np.uint8 and np.array_equal(a.images, b.images)
     assert not np.array_equal(a.images, c.images)
-    with pytest.raises(ValueError, match="polariser_axis is parallel"):
+    with pytest.raises(PolarisationError, match="polariser_axis is parallel"):
         specular_polarisation([[0, 0, 1.0]], polariser_axis=(0, 0, 1))

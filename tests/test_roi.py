@@ -5,7 +5,7 @@ import json
 import numpy as np
 import pytest
 
-from napari_skinps.roi import (ROI, RoiError, parse_roi_spec, read_rois_json, rectangle, roi_mask,
+from napari_skinps.roi import (ROI, RoiError, parse_roi_spec, read_rois_json, rectangle, roi_mask, roi_masks,
                                rois_from_shapes)
 
 
@@ -77,6 +77,13 @@ def test_cli_spec_and_json_files(tmp_path):
     np.testing.assert_allclose(r.vertices_px, [[2, 4], [2, 8], [6, 8], [6, 4]])
     with pytest.raises(RoiError, match="expected 'rect:r0,c0,r1,c1'"):
         parse_roi_spec("rect:1,2,3", pixel_size_mm=0.5)
+    # NAME= names the rectangle (skinps polarisation's regions); row first like the unnamed form
+    (named,) = parse_roi_spec("cheek=rect:1,2,3,4", pixel_size_mm=0.5)
+    assert named.name == "cheek" and np.array_equal(named.vertices_px, r.vertices_px)
+    assert roi_mask(named, (10, 10)).n_pixels == 5 * 5          # rows 2..6, cols 4..8
+    for bad in ("=rect:1,2,3,4", "cheek=1,2,3,4"):               # no name; the x-first form is not a rectangle
+        with pytest.raises(RoiError, match="name before '='|neither"):
+            parse_roi_spec(bad, pixel_size_mm=0.5)
     with pytest.raises(RoiError, match="no pixel size"):
         parse_roi_spec("rect:1,2,3,4", pixel_size_mm=None)
     with pytest.raises(RoiError, match="neither"):
@@ -95,3 +102,12 @@ def test_cli_spec_and_json_files(tmp_path):
     f.write_text("{not json")
     with pytest.raises(RoiError, match="cannot read ROI JSON"):
         read_rois_json(f, pixel_size_mm=0.5)
+
+
+def test_several_masks_by_name_with_clipping_warnings():
+    rois = [rectangle(0, 0, 4, 4, name="a"), rectangle(8, 8, 20, 20, name="b")]
+    masks, warnings = roi_masks(rois, (10, 10))
+    assert list(masks) == ["a", "b"] and masks["a"].sum() == 25 and masks["b"].sum() == 2 * 2
+    assert len(warnings) == 1 and "'b' extends beyond" in warnings[0]
+    with pytest.raises(RoiError, match="names must be unique"):
+        roi_masks([rois[0], rectangle(1, 1, 2, 2, name="a")], (10, 10))

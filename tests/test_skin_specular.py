@@ -1,12 +1,16 @@
-"""Skin specular defaults and the fit of ρs and m from separated specular images of near-flat skin."""
+"""Skin specular defaults and the fit of ρs and m to specular images of near-flat skin drawn from the textbook
+Torrance–Sparrow and Fresnel formulas (tests/polarisation_truth.py)."""
+
+from dataclasses import asdict
 
 import numpy as np
 import pytest
 
-from napari_skinps.polarisation.separation import separate_acquisition
+from napari_skinps.polarisation.separation import PolarisationError
 from napari_skinps.reflectance import TorranceSparrowParams
 from napari_skinps.synthetic.rendering import light_ring
-from napari_skinps.synthetic.rendering_polarised import render_polarised, specular_polarisation
+from napari_skinps.synthetic.rendering_polarised import render_polarised
+from polarisation_truth import fresnel_rs_rp, sinusoid_normals, ts_image
 from napari_skinps.polarisation.skin_specular import (BUILTIN_SPECULAR_TABLE, SKIN_SPECULAR_DEFAULT, SpecularTable,
                                          SpecularTableRow, fit_torrance_sparrow, read_specular_table,
                                          skin_specular_params, specular_table_from_fits, write_specular_table)
@@ -70,54 +74,69 @@ def test_table_bad_input(tmp_path):
         read_specular_table(bad)
 
 
-def test_default_is_what_the_renderer_draws():
-    """A render with the renderer's own specular (``specular=True``) fits back to SKIN_SPECULAR_DEFAULT."""
-    y, x = np.mgrid[0:64, 0:64] * 0.05
-    h = (0.01 * np.sin(x * 3.1) * np.sin(y * 2.3)).astype(np.float32)
-    L = np.concatenate([light_ring(4, 30, 0), light_ring(4, 50, 45)])
-    r = render_polarised(h, pixel_size_mm=0.05, light_dirs=L, bit_depth=None, exposure=0.8, seed=2,
-                         interreflection=False)
-    sep = separate_acquisition(r.acquisition, channels="green")
-    f_par, f_cr = specular_polarisation(L)
-    fit = fit_torrance_sparrow(sep.specular[..., 0], L, normals=r.acquisition.ground_truth.normals,
-                               light_gain=f_par - f_cr)
-    ref = SKIN_SPECULAR_DEFAULT.params
-    assert fit.success and abs(fit.params.rho_s / ref.rho_s - 1) < 0.05 and abs(fit.params.m / ref.m - 1) < 0.05
+def test_default_is_the_lobe_the_renderer_draws():
+    r = render_polarised(np.zeros((8, 8), np.float32), pixel_size_mm=0.05, light_dirs=light_ring(4), noise=False)
+    assert r.acquisition.metadata.extra["render_settings"]["specular"] == asdict(SKIN_SPECULAR_DEFAULT.params)
+
+
+L2 = np.concatenate([light_ring(4, 30, 0), light_ring(4, 50, 0)])   # two rings: a spread of light–normal angles
+#: azimuths 0, 90, 180, 270 per ring with the LED polarisers along y: s-, p-, s-, p-polarised
+STATES = ["s", "p"] * 4
+
+
+def _relief(noise=0.0):
+    """Normals of a gentle sinusoid (slopes ≤ 2°), from its derivatives; with noise, of a slightly rougher one."""
+    n = sinusoid_normals((64, 64), 0.05, 0.01, 3.1, 2.3)
+    if noise:
+        n = n + noise * np.random.default_rng(1).standard_normal(n.shape) * [1, 1, 0]
+        n /= np.linalg.norm(n, axis=-1, keepdims=True)
+    return n
+
+
+def _polarised_images(normals, rho_s, m):
+    """Specular images through a parallel analyser: the closed-form lobe with R_s or R_p per light, and the gain
+    R_state/F that :func:`fit_torrance_sparrow` takes (F at l·h, the same for every pixel of one light)."""
+    S = np.stack([ts_image(normals, L2[k:k + 1], rho_s=rho_s, m=m, n=1.38, reflectance=st)[0]
+                  for k, st in enumerate(STATES)])
+    half = np.arccos(np.clip((L2 + [0, 0, 1]) / np.linalg.norm(L2 + [0, 0, 1], axis=1, keepdims=True), -1, 1)[:, 2])
+    R_s, R_p = fresnel_rs_rp(half, 1.38)
+    gain = np.where(np.array(STATES) == "s", R_s, R_p) / ((R_s + R_p) / 2)
+    return S, gain
 
 
 @pytest.mark.parametrize("rho_s, m", [(0.3, 0.3), (0.8, 0.2)])
-def test_fit_recovers_rendered_lobe(rho_s, m):
-    rng = np.random.default_rng(1)
-    H = W = 64
-    y, x = np.mgrid[0:H, 0:W] * 0.05
-    h = (0.01 * np.sin(x * 3.1) * np.sin(y * 2.3) + 0.002 * rng.standard_normal((H, W))).astype(np.float32)
-    L = np.concatenate([light_ring(4, 30, 0), light_ring(4, 50, 45)])
-    r = render_polarised(h, pixel_size_mm=0.05, light_dirs=L, specular=TorranceSparrowParams(rho_s=rho_s, m=m),
-                         bit_depth=None, exposure=0.8, seed=2, interreflection=False)
-    sep = separate_acquisition(r.acquisition, channels="green")
-    f_par, f_cr = specular_polarisation(L)
-    fit = fit_torrance_sparrow(sep.specular[..., 0], L, light_gain=f_par - f_cr)
-    assert fit.success
-    assert abs(fit.params.rho_s - rho_s) / rho_s < 0.1 and abs(fit.params.m - m) / m < 0.1, fit
-    # with the true normals the fit is tighter
-    fit_n = fit_torrance_sparrow(sep.specular[..., 0], L, normals=r.acquisition.ground_truth.normals,
-                                 light_gain=f_par - f_cr)
-    assert abs(fit_n.params.rho_s - rho_s) / rho_s < 0.05 and abs(fit_n.params.m - m) / m < 0.05, fit_n
+def test_fit_recovers_a_closed_form_lobe(rho_s, m):
+    """Images from the textbook Torrance–Sparrow formula (tests/polarisation_truth.py), not from the package."""
+    normals = _relief(noise=0.02)
+    S = ts_image(normals, L2, rho_s=rho_s, m=m, n=1.38)
+    fit = fit_torrance_sparrow(S, L2)                                   # flat normals: near-flat skin
+    assert fit.success and abs(fit.params.rho_s / rho_s - 1) < 0.05 and abs(fit.params.m / m - 1) < 0.05, fit  # ≤ 1.9 %
+    exact = fit_torrance_sparrow(S, L2, normals=normals)                # the true normals: the formula's values
+    assert abs(exact.params.rho_s / rho_s - 1) < 1e-3 and abs(exact.params.m / m - 1) < 1e-3, exact
+    assert exact.r2 > 0.999999
+
+
+def test_fit_of_polarised_images_with_the_fresnel_gain():
+    """Separated specular of s- and p-polarised LEDs: R_s/F and R_p/F per light (textbook Fresnel) as light_gain."""
+    normals = _relief()
+    S, gain = _polarised_images(normals, 0.3, 0.3)
+    assert gain.max() / gain.min() > 1.3                                # s and p differ enough to matter
+    fit = fit_torrance_sparrow(S, L2, normals=normals, light_gain=gain)
+    assert abs(fit.params.rho_s / 0.3 - 1) < 1e-3 and abs(fit.params.m / 0.3 - 1) < 1e-3, fit
+    assert fit.r2 > 0.999999
+    # without the gain the s/p difference is left unexplained (measured R² 0.944)
+    assert fit_torrance_sparrow(S, L2, normals=normals).r2 < 0.97
 
 
 def test_fit_is_independent_of_the_image_units():
     """Camera counts instead of relative radiance: the same m, ρs in counts (the amplitude is solved in closed
     form; an iterative fit started at ρs 0.15 used to stop far from ~1e4 counts)."""
-    y, x = np.mgrid[0:64, 0:64] * 0.05
-    h = (0.01 * np.sin(x * 3.1) * np.sin(y * 2.3)).astype(np.float32)
-    L = np.concatenate([light_ring(4, 30, 0), light_ring(4, 50, 45)])
-    r = render_polarised(h, pixel_size_mm=0.05, light_dirs=L, bit_depth=None, exposure=0.8, seed=2,
-                         interreflection=False)
-    S = separate_acquisition(r.acquisition, channels="green").specular[..., 0]
-    n = r.acquisition.ground_truth.normals
-    a, b = fit_torrance_sparrow(S, L, normals=n), fit_torrance_sparrow(S * 65535.0, L, normals=n)
+    n = _relief()
+    S = ts_image(n, L2, rho_s=0.15, m=0.35, n=1.38)
+    a, b = fit_torrance_sparrow(S, L2, normals=n), fit_torrance_sparrow(S * 65535.0, L2, normals=n)
     assert a.success and b.success and b.params.m == pytest.approx(a.params.m, rel=1e-4)
     assert b.params.rho_s == pytest.approx(65535.0 * a.params.rho_s, rel=1e-4)
+    assert a.params.m == pytest.approx(0.35, rel=1e-3)
 
 
 def test_fit_reports_failure_when_the_lobe_explains_nothing_or_m_is_not_identifiable():
@@ -127,13 +146,13 @@ def test_fit_reports_failure_when_the_lobe_explains_nothing_or_m_is_not_identifi
     fit = fit_torrance_sparrow(noise, light_ring(4, 40, 45))            # no lobe at all: R² ≈ 0
     assert not fit.success and "R²" in fit.message
     # flat normals, every light at one elevation: all observations see the same angle, m cannot be found
-    r = render_polarised(np.zeros((48, 48), np.float32), pixel_size_mm=0.05, light_dirs=light_ring(4, 40, 45),
-                         bit_depth=None, exposure=0.8, seed=2, interreflection=False)
-    S = separate_acquisition(r.acquisition, channels="green").specular[..., 0]
-    fit = fit_torrance_sparrow(S, light_ring(4, 40, 45))
+    L = light_ring(4, 40, 45)
+    S = ts_image(np.broadcast_to([0.0, 0.0, 1.0], (48, 48, 3)), L, rho_s=0.15, m=0.35, n=1.38)
+    S = S + 1e-4 * np.random.default_rng(2).standard_normal(S.shape)
+    fit = fit_torrance_sparrow(S, L)
     assert not fit.success and "hardly depends on m" in fit.message
-    with pytest.raises(ValueError, match="fit failed: .*hardly depends on m"):
-        specular_lobe(S, light_ring(4, 40, 45), fit=True)               # never used silently
+    with pytest.raises(PolarisationError, match="fit failed: .*hardly depends on m"):
+        specular_lobe(S, L, fit=True)                                   # never used silently
 
 
 def test_fit_bad_input():

@@ -12,11 +12,11 @@ import numpy as np
 import pytest
 from scipy import ndimage
 
-surfalize = pytest.importorskip("surfalize")
-from surfalize import Surface  # noqa: E402
+# surfalize is a test dependency (pyproject extra "testing"): a missing oracle is an error, never a skip
+from surfalize import Surface
 
-from napari_skinps.io.x3p import write_x3p  # noqa: E402
-from napari_skinps.roughness.areal import areal_parameters  # noqa: E402
+from napari_skinps.io.x3p import write_x3p
+from napari_skinps.roughness.areal import areal_parameters
 
 DX = 0.01  # mm
 UM = 1000.0  # mm -> µm

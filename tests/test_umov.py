@@ -6,13 +6,17 @@ import numpy as np
 import pytest
 
 from napari_skinps.polarisation.separation import separate_acquisition
-from napari_skinps.reflectance import TorranceSparrowParams, torrance_sparrow
-from napari_skinps.synthetic.rendering import light_ring
-from napari_skinps.synthetic.rendering_polarised import render_polarised, specular_polarisation
 from napari_skinps.polarisation.umov import dop_table, umov_fit, write_dop_table
+from napari_skinps.reflectance import TorranceSparrowParams
+from napari_skinps.synthetic.rendering import light_ring
+from napari_skinps.synthetic.rendering_polarised import render_polarised
+from polarisation_truth import fresnel_rs_rp
 
 TS = TorranceSparrowParams(rho_s=0.5, m=0.3)
-L = light_ring(4, 40, 45)
+SLANT = 40.0
+#: azimuths 0, 90, 180, 270 with the polariser axis y: s-, p-, s-, p-polarised LEDs (no specular in the crossed
+#: image, Malus at 90°), so the plate's light has the closed form of _p_true
+L = light_ring(4, SLANT, 0)
 
 
 @pytest.fixture(scope="module")
@@ -22,28 +26,46 @@ def plate():
     ramp = np.tile(np.linspace(0.2, 0.7, W, dtype=np.float32), (H, 1))
     albedo = {"red": ramp, "green": 0.8 * ramp, "blue": 0.6 * ramp}
     r = render_polarised(np.zeros((H, W), np.float32), pixel_size_mm=0.05, light_dirs=L, albedo=albedo,
-                         specular=TS, noise=False, bit_depth=None, interreflection=False, subsurface=False)
+                         specular=TS, noise=False, bit_depth=None, interreflection=False, subsurface=False,
+                         polariser_axis=(0, 1, 0))
     return separate_acquisition(r.acquisition), albedo
+
+
+def _p_lights(rho):
+    """(K, N) P = S/(S + ρ cos θ) per light on the flat plate: S = ρs R exp(−tan²(θ/2)/m²)/(m² cos⁴(θ/2)) with
+    R = R_s or R_p (textbook Fresnel at incidence θ/2), ρ cos θ the Lambertian diffuse light."""
+    half = np.deg2rad(SLANT / 2)
+    lobe = TS.rho_s * np.exp(-np.tan(half) ** 2 / TS.m ** 2) / (TS.m ** 2 * np.cos(half) ** 4)
+    S = lobe * np.array(fresnel_rs_rp(half, TS.eta))[[0, 1, 0, 1]]
+    return S[:, None] / (S[:, None] + np.ravel(rho)[None] * np.cos(np.deg2rad(SLANT)))
+
+
+def _p_true(rho):
+    return _p_lights(rho).mean(axis=0)
+
+
+def _r2_bound(rho):
+    """Largest R² any function of the albedo reaches: s- and p-lights give different P at the same albedo."""
+    P = _p_lights(rho)
+    return 1 - ((P - P.mean(axis=0)) ** 2).sum() / ((P - P.mean()) ** 2).sum()
 
 
 def test_dop_decreases_with_albedo_and_fits_inverse_law(plate):
     sep, albedo = plate
     fits = umov_fit(sep)
-    # analytic: P = S/(S + 2 S_cr + rho cos θ) with S, S_cr the plate's specular through the analysers
-    f_par, f_cr = specular_polarisation(L, eta=TS.eta)
-    ts = torrance_sparrow(np.array([0, 0, 1.0]), L, rho_s=TS.rho_s, m=TS.m)
-    S, S_cr = ts * (f_par - f_cr), ts * f_cr
     for ch, fit in fits.items():
-        assert fit.a > 0 and fit.r2 > 0.97, (ch, fit)
+        bound = _r2_bound(albedo[ch])                       # ≈ 0.79 in every channel; fits 0.788–0.790
+        assert fit.a > 0 and 0.97 * bound < fit.r2 <= bound + 1e-6, (ch, fit, bound)
         rho = np.linspace(0.2, 0.7, 50) * {"red": 1.0, "green": 0.8, "blue": 0.6}[ch]
-        p_true = np.mean(S[:, None] / (S[:, None] + 2 * S_cr[:, None] + rho * np.cos(np.deg2rad(40))), axis=0)
+        p_true = _p_true(rho)
         err = np.abs(fit.a / rho + fit.b - p_true).max()
-        assert err < 0.03 and err < 0.15 * np.ptp(p_true), (ch, err)  # measured 0.010 / 0.014 / 0.022 (R/G/B)
+        # P = S/(S + ρ c) is not exactly a/ρ + b: the fit's largest departure, well below P's range
+        assert err < 0.02 and err < 0.1 * np.ptp(p_true), (ch, err)  # measured 0.006 / 0.008 / 0.012 (R/G/B)
         dop = sep.dop[..., sep.channels.index(ch)]
-        assert np.all(np.diff(np.nanmean(dop, axis=(0, 1))) < 0)  # along the albedo ramp
+        np.testing.assert_allclose(np.nanmean(dop, axis=(0, 1)), _p_true(albedo[ch][0]), rtol=1e-4)
     assert fits["blue"].mean_dop > fits["green"].mean_dop > fits["red"].mean_dop
-    # PS albedo of D = 2 I_per, which holds the little crossed specular leak: 1.2 % high
-    np.testing.assert_allclose(fits["red"].mean_albedo, albedo["red"].mean(), rtol=0.02)
+    # PS albedo of D = 2 I_per: no specular light leaks into the crossed images of s/p LEDs, so D is ρ cos θ
+    np.testing.assert_allclose(fits["red"].mean_albedo, albedo["red"].mean(), rtol=1e-3)
 
 
 def test_table_rows_and_files(plate, tmp_path):

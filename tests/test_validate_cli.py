@@ -131,3 +131,15 @@ def test_overwrite_replaces_a_previous_validation(study, capsys):
     assert cli.main(args) == 1 and "not empty" in capsys.readouterr().err
     assert cli.main([*args, "--overwrite"]) == 0
     assert (out / "validation.csv").read_text() == first  # same inputs, same table
+
+
+def test_reference_pixel_size_option_supplies_a_npy_scale(study, capsys):
+    ref, px = read_height_tiff(study / "ref10.tif")[:2]
+    np.save(study / "ref10.npy", ref)  # the same reference without its pixel size
+    out = study / "npy"
+    assert cli.main(["validate", str(study / "recon"), str(study / "ref10.npy"), "-o", str(out), "-q",
+                     "--channel", "red", "--reference-pixel-size-mm", str(RPS)]) == 0, capsys.readouterr().err
+    reg = json.loads((out / "registration.json").read_text())["registration"]
+    assert reg["rotation_deg"] == pytest.approx(10.0, abs=0.2)  # the reference was simulated rotated by 10°
+    _, err_px, _ = read_height_tiff(out / "errors" / "ps_red_height_error_mm.tif")
+    assert err_px == pytest.approx(RPS)

@@ -9,14 +9,19 @@ Acquire and read
     load_acquisition, read_acquisition, write_acquisition   own ``.skinps.tif``, DiLiGenT, UW, image folders
     load_sample, render_skin_sample                  the bundled synthetic forehead patch / a new rendering
 Reconstruct
-    reconstruct, evaluate, write_reconstruction, read_reconstruction    per-channel normals, albedo, height
-Correct, measure, validate
-    correct_interreflection                          wrinkle depth from the red, green, blue reconstructions
-    segment_wrinkles, measure, MeasurementSettings   wrinkles, ISO roughness and wrinkle metrics per ROI
+    reconstruct, ReconstructionSettings             per-channel normals, albedo, height (settings in one object)
+    evaluate, write_reconstruction, read_reconstruction    errors vs ground truth; the output folder
+Correct, measure, validate (each stage's run: what its command and dock call)
+    run_correction, CorrectionSettings               wrinkle depth from the red, green, blue reconstructions
+    correct_interreflection                          the same on gradients in memory
+    run_measurement, MeasurementSettings             wrinkles, ISO roughness and wrinkle metrics per ROI
+    segment_wrinkles, measure                        the segmentation and the per-ROI measurement alone
     parse_roi_spec, rectangle                        the one ROI syntax (``NAME=rect:r0,c0,r1,c1`` in mm)
-    validate_against_reference                       RMS height and normal errors vs a reference device
+    run_validation, ValidationSettings               RMS height and normal errors vs a reference device
+    validate_against_reference                       the same without the settings object
 Polarisation
-    separate_acquisition, shape_from_specular        specular/diffuse separation, shape from specular
+    run_polarisation, PolarisationSettings           separation, DOP, Umov table, shape from specular
+    separate_acquisition, shape_from_specular        the separation and shape from specular alone
 Errors
     SkinpsError                                      the root of every error the package raises on purpose
 
@@ -39,11 +44,16 @@ from .errors import SkinpsError  # noqa: E402
 _LAZY = {
     "load_acquisition": "io.native", "read_acquisition": "io.native", "write_acquisition": "io.native",
     "load_sample": "synthetic.sample", "render_skin_sample": "synthetic.rendering",
-    "reconstruct": "reconstruction.pipeline", "evaluate": "reconstruction.pipeline",
+    "reconstruct": "reconstruction.pipeline", "ReconstructionSettings": "reconstruction.pipeline",
+    "evaluate": "reconstruction.pipeline",
     "write_reconstruction": "reconstruction.pipeline", "read_reconstruction": "io.results",
     "correct_interreflection": "interreflection.correction",
+    "run_correction": "interreflection.workflow", "CorrectionSettings": "interreflection.workflow",
+    "run_measurement": "roughness.workflow", "run_validation": "validation.workflow",
+    "ValidationSettings": "validation.workflow",
+    "run_polarisation": "polarisation.workflow", "PolarisationSettings": "polarisation.workflow",
     "segment_wrinkles": "wrinkles.segmentation",
-    "measure": "roughness.measurement", "MeasurementSettings": "roughness.measurement",
+    "measure": "roughness.measurement", "MeasurementSettings": "roughness.settings",
     "parse_roi_spec": "roi", "rectangle": "roi",
     "validate_against_reference": "validation.reference",
     "separate_acquisition": "polarisation.separation", "shape_from_specular": "polarisation.specular_shape",

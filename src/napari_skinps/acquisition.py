@@ -4,9 +4,11 @@ Public objects
 --------------
 Acquisition          images (K, H, W, C), lights, intensities, exposures, pixel size, mask, metadata.
 AcquisitionMetadata  subject ID, body site, date, device, notes (never a personal name).
+SUBJECT_ID_RULE      what a subject ID may be: a pseudonymous code such as ``S017``, checked by AcquisitionMetadata.
 GroundTruth          optional true normals / height that come with renders and benchmarks.
 CHANNELS             channel names the project knows; ``"grey"`` is derived from red, green, blue.
 AcquisitionError     raised for invalid acquisitions (a ``ValueError``).
+AcquisitionWarning   a stored file breaks a rule that is enforced now (read as stored, with this warning).
 
 Conventions (whole project): images are H×W with channels last; normals and light vectors are in the camera
 frame x right, y up, z toward the camera; light vectors point from the surface toward the light; physical
@@ -16,6 +18,9 @@ sizes are in mm.
 from __future__ import annotations
 
 import dataclasses
+import os
+import re
+import warnings
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -29,7 +34,9 @@ __all__ = [
     "Acquisition",
     "AcquisitionError",
     "AcquisitionMetadata",
+    "AcquisitionWarning",
     "GroundTruth",
+    "SUBJECT_ID_RULE",
 ]
 
 #: Channels an acquisition may hold, in their canonical order.
@@ -42,20 +49,42 @@ GREY_WEIGHTS = {"red": 0.2126, "green": 0.7152, "blue": 0.0722}
 POLARISER_STATES = ("none", "parallel", "crossed")
 
 _SUPPORTED_DTYPES = (np.uint8, np.uint16, np.float32, np.float64)
+#: The pseudonymous subject-ID rule, as error messages state it (empty = no subject, e.g. imported benchmarks).
+SUBJECT_ID_RULE = ("a pseudonymous code of letters, digits, '_', '.' and '-' that starts with a letter or digit, "
+                   "at most 32 characters (e.g. S017), never a name")
+# no spaces, commas or apostrophes: "Jane Doe", "Doe, J." and "O'Brien" are refused (a code never needs them)
+_SUBJECT_ID = re.compile(r"[A-Za-z0-9][A-Za-z0-9_.-]{0,31}")
 
 
 class AcquisitionError(SkinpsError, ValueError):
     """An acquisition (or a file holding one) is invalid; the message names the field and the problem."""
 
 
+class AcquisitionWarning(UserWarning):
+    """A stored acquisition breaks a rule enforced since it was written; it is read as stored."""
+
+
+def _subject_id_problem(subject_id) -> str | None:
+    """Why ``subject_id`` breaks :data:`SUBJECT_ID_RULE` (None when it is valid or empty)."""
+    if not isinstance(subject_id, str):
+        return f"subject_id must be a str, got {type(subject_id).__name__}"
+    if subject_id and not _SUBJECT_ID.fullmatch(subject_id):
+        return f"subject_id {subject_id!r} is not allowed: it must be {SUBJECT_ID_RULE}"
+    return None
+
+
 @dataclass(frozen=True)
 class AcquisitionMetadata:
     """Who and what was captured. Files carry subject IDs, never names.
 
+    The subject ID is checked on construction (and by :func:`dataclasses.replace`): it must follow
+    :data:`SUBJECT_ID_RULE` or be empty, else :class:`AcquisitionError`. So every path that makes metadata (the
+    capture command and dock, ``skinps convert --subject-id``, the importers, the renderer) refuses a name.
+
     Parameters
     ----------
     subject_id : str
-        Pseudonymous subject identifier (e.g. ``"S017"``).
+        Pseudonymous subject identifier (e.g. ``"S017"``), see :data:`SUBJECT_ID_RULE`; ``""`` for none.
     body_site : str
         Anatomical site, e.g. ``"forehead"``, ``"left cheek"``.
     date : str
@@ -81,16 +110,42 @@ class AcquisitionMetadata:
     calibration: str = ""
     extra: dict = field(default_factory=dict)
 
+    def __post_init__(self):
+        problem = _subject_id_problem(self.subject_id)
+        if problem:
+            raise AcquisitionError(problem)
+
     def to_dict(self) -> dict:
         return dataclasses.asdict(self)
 
     @classmethod
-    def from_dict(cls, d: dict | None) -> "AcquisitionMetadata":
+    def from_dict(cls, d: dict | None, *, stored_in: str | os.PathLike | None = None) -> "AcquisitionMetadata":
+        """Metadata from a dict; unknown keys go to ``extra``.
+
+        Parameters
+        ----------
+        d : dict or None
+        stored_in : path, optional
+            The file ``d`` was read from. New metadata (``None``, the default) must follow
+            :data:`SUBJECT_ID_RULE` (:class:`AcquisitionError` otherwise). Metadata read from a file written
+            before the rule was enforced keeps its subject ID, with an :class:`AcquisitionWarning` naming the file
+            (the data stay readable); ``skinps convert FILE -o NEW --subject-id CODE`` replaces the ID (convert
+            refuses to copy the old one), as does ``dataclasses.replace(meta, subject_id=CODE)``.
+        """
         d = dict(d or {})
         known = {f.name for f in dataclasses.fields(cls)}
         extra = dict(d.pop("extra", {}) or {})
         extra.update({k: d.pop(k) for k in list(d) if k not in known})
-        return cls(**{k: ("" if v is None else str(v)) for k, v in d.items()}, extra=extra)
+        values = {k: ("" if v is None else str(v)) for k, v in d.items()}
+        problem = _subject_id_problem(values.get("subject_id", ""))
+        if problem is None or stored_in is None:
+            return cls(**values, extra=extra)
+        warnings.warn(f"{os.fspath(stored_in)}: {problem}; read as stored (written before the rule was enforced); "
+                      "replace it with: skinps convert FILE -o NEW --subject-id CODE", AcquisitionWarning,
+                      stacklevel=2)
+        meta = cls(**{**values, "subject_id": ""}, extra=extra)
+        object.__setattr__(meta, "subject_id", values["subject_id"])  # frozen: bypass the check, as documented
+        return meta
 
 
 @dataclass(frozen=True, eq=False)

@@ -1,7 +1,7 @@
 """The root of every error napari-skinps raises on purpose.
 
 Each stage defines its own errors beside its code (``AcquisitionError`` in :mod:`.acquisition`,
-``CalibrationError`` in :mod:`.calibration.lights`, ``IntegrationError`` in :mod:`.reconstruction.integration`,
+``CalibrationError`` in :mod:`.calibration.errors`, ``IntegrationError`` in :mod:`.reconstruction.integration`,
 ...); all derive from :class:`SkinpsError`, so a caller can catch everything the package refuses with one
 ``except SkinpsError``. Most also derive from the built-in class a Python user would expect (``ValueError`` for
 bad input, ``OSError`` subclasses for files, ``RuntimeError`` for a failed capture), so existing ``except

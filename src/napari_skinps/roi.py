@@ -6,9 +6,11 @@ ROI               frozen record: ``kind`` ("rectangle" / "polygon"), ``vertices_
 ROI_KINDS         registry of the kinds (``kind -> minimum number of vertices``).
 RoiMask           frozen record returned by :func:`roi_mask`: the mask, pixel count, clipping flag and warning.
 roi_mask          ROI -> (H, W) bool mask (pixel centres inside the polygon), validated and clipped to the map.
+roi_masks         several ROIs -> ``{name: mask}`` and their clipping warnings (names must be unique).
 rectangle         axis-aligned rectangle from two corners (pixels or mm).
 rois_from_shapes  ROIs from a napari Shapes layer's ``data`` (world coordinates) and ``scale`` (no napari import).
-parse_roi_spec    ``"rect:r0,c0,r1,c1"`` (mm) or a JSON file -> list of ROIs.
+parse_roi_spec    ``"[NAME=]rect:r0,c0,r1,c1"`` (mm, row first) or a JSON file -> list of ROIs (every command's
+                  ``--roi``; the one ROI syntax of the package).
 read_rois_json    JSON file ``{"rois": [{"name", "kind", "vertices_mm" | "vertices_px"}]}`` -> list of ROIs.
 RoiError          raised for an empty ROI, an ROI entirely outside the map and malformed input (``ValueError``).
 
@@ -39,7 +41,7 @@ import numpy as np
 from .errors import SkinpsError
 
 __all__ = ["ROI", "ROI_KINDS", "RoiError", "RoiMask", "parse_roi_spec", "read_rois_json", "rectangle",
-           "roi_mask", "rois_from_shapes"]
+           "roi_mask", "roi_masks", "rois_from_shapes"]
 
 #: kind -> minimum number of vertices.
 ROI_KINDS = {"rectangle": 4, "polygon": 3}
@@ -284,8 +286,27 @@ def read_rois_json(path: str | os.PathLike, *, pixel_size_mm: float | None) -> l
     return out
 
 
+def roi_masks(rois, shape: tuple[int, int]) -> tuple[dict[str, np.ndarray], list[str]]:
+    """``({name: (H, W) bool mask}, [clipping warnings])`` of several ROIs on a map of ``shape``.
+
+    Raises
+    ------
+    RoiError
+        Two ROIs with the same name (the masks are keyed by name), or any error of :func:`roi_mask`.
+    """
+    rois = list(rois)
+    names = [r.name for r in rois]
+    if len(set(names)) != len(names):
+        raise RoiError(f"ROI names must be unique, got {names}")
+    masks = [roi_mask(r, shape) for r in rois]
+    return {m.roi.name: m.mask for m in masks}, [m.warning for m in masks if m.warning]
+
+
 def parse_roi_spec(spec: str, *, pixel_size_mm: float | None, name: str | None = None) -> list[ROI]:
-    """Parse a command-line ROI: ``"rect:r0,c0,r1,c1"`` in mm (row, col of two corners) or a JSON file path.
+    """Parse a command-line ROI: ``"[NAME=]rect:r0,c0,r1,c1"`` in mm (row, col of two corners) or a JSON file.
+
+    ``NAME=`` names the rectangle (default ``name``, else the four numbers as written); a JSON file
+    (:func:`read_rois_json`) names its own ROIs and holds polygons too.
 
     Raises
     ------
@@ -293,16 +314,23 @@ def parse_roi_spec(spec: str, *, pixel_size_mm: float | None, name: str | None =
         Malformed rectangle (says the expected form), mm without a pixel size, unreadable JSON.
     """
     spec = str(spec).strip()
+    label, sep, rest = spec.partition("=")
+    if sep and rest.strip().lower().startswith("rect:"):
+        if not label.strip():
+            raise RoiError(f"ROI {spec!r}: the name before '=' is empty; expected NAME=rect:r0,c0,r1,c1")
+        name, spec = label.strip(), rest.strip()
     if spec.lower().startswith("rect:"):
         try:
             vals = [float(t) for t in spec[5:].split(",")]
         except ValueError:
             vals = []
         if len(vals) != 4:
-            raise RoiError(f"ROI {spec!r}: expected 'rect:r0,c0,r1,c1' with four numbers in mm")
+            raise RoiError(f"ROI {spec!r}: expected 'rect:r0,c0,r1,c1' (or 'NAME=rect:r0,c0,r1,c1') with four "
+                           "numbers in mm, row first")
         if pixel_size_mm is None:
             raise RoiError(f"ROI {spec!r} is in mm but the map has no pixel size; pass --pixel-size-mm")
         return [rectangle(*vals, pixel_size_mm=pixel_size_mm, name=name or spec[5:])]
     if not Path(spec).is_file():
-        raise RoiError(f"ROI {spec!r}: neither 'rect:r0,c0,r1,c1' (mm) nor an existing JSON file")
+        raise RoiError(f"ROI {spec!r}: neither 'rect:r0,c0,r1,c1' / 'NAME=rect:r0,c0,r1,c1' (mm, row first) nor "
+                       "an existing JSON file")
     return read_rois_json(spec, pixel_size_mm=pixel_size_mm)

@@ -23,7 +23,7 @@ from napari_skinps.io import native as io  # noqa: E402
 from napari_skinps._widgets.calibration import CalibrationWidget  # noqa: E402
 from napari_skinps.acquisition import Acquisition  # noqa: E402
 from napari_skinps.calibration.file import read_calibration  # noqa: E402
-from napari_skinps.calibration.lights import fit_sphere_mask, sphere_normals  # noqa: E402
+from napari_skinps.calibration.sphere import fit_sphere_mask, sphere_normals  # noqa: E402
 from napari_skinps._napari.layers import acquisition_layers  # noqa: E402
 from napari_skinps.reconstruction.photometric_stereo import photometric_stereo  # noqa: E402
 from napari_skinps.validation.metrics import angular_error_deg  # noqa: E402

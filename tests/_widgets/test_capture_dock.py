@@ -95,6 +95,22 @@ def test_ports_and_exposures_from_a_calibration(make_napari_viewer, tmp_path):
     dock.close()
 
 
+def test_names_as_subject_id_are_refused_before_the_capture_job(make_napari_viewer, qtbot, tmp_path):
+    viewer = make_napari_viewer(show=True)
+    dock = _connected(qtbot, viewer)
+    dock.output.value = str(tmp_path / "named")
+    for name in ("Jane Doe", "Doe, J.", "O'Brien", "", "  "):
+        dock.subject_id.value = name
+        dock.capture()
+        assert dock.worker is None and "pseudonymous code" in dock.error.value, (name, dock.error.value)
+    assert list(tmp_path.iterdir()) == []
+    dock.subject_id.value = " S012 "  # surrounding blanks are trimmed, as the CLI's capture_metadata does
+    dock.error.value = ""
+    _capture(qtbot, dock)
+    assert read_capture(tmp_path / "named.skinps.tif").metadata.subject_id == "S012", dock.error.value
+    dock.close()
+
+
 def test_fault_and_abort_show_where_the_frames_went(make_napari_viewer, qtbot, tmp_path):
     viewer = make_napari_viewer(show=True)
     dock = _connected(qtbot, viewer)

@@ -1,4 +1,7 @@
-"""The "Interreflection correction" dock on a real viewer: click Run, wait for the worker, check layers and plot."""
+"""The "Interreflection correction" dock on a real viewer: click Run, wait for the worker, check layers and plot.
+
+The dock takes the normals from the reconstruction result (carried by the normals layers, or a folder), never
+from the RGB display layers."""
 
 from __future__ import annotations
 
@@ -37,7 +40,7 @@ def _click_run(qtbot, dock):
     assert dock.worker is not None and not dock.run_button.enabled     # running in the background
     assert dock.progress.max == 0                                        # busy indicator
     qtbot.waitUntil(lambda: dock.worker is None, timeout=TIMEOUT_MS)
-    assert dock.progress.value == dock.progress.max == 1
+    assert dock.progress.value == dock.progress.max == 100 and dock.status.value != "failed", dock.error.value
 
 
 def _shown(dock, widget) -> bool:
@@ -60,7 +63,7 @@ def test_gradient_spread_adds_layers_and_profile(make_napari_viewer, qtbot, skin
     corr = viewer.layers["height corrected (gradient_spread)"]
     diff = viewer.layers["difference (corrected − red)"]
     assert tuple(corr.scale) == pytest.approx((PS, PS)) and tuple(diff.scale) == pytest.approx((PS, PS))
-    # the red height the dock integrated from the normals layer equals the Reconstruction's (both dct)
+    # the red height the dock integrated from the Reconstruction's normals equals the Reconstruction's (both dct)
     # (up to the constant that makes the difference 0 where the method did not act)
     off = corr.data - diff.data - rec["red"].height
     assert np.nanstd(off) < 2e-5 and abs(float(np.nanmedian(diff.data[~dock.result.wrinkle_mask]))) < 1e-7
@@ -97,10 +100,26 @@ def test_segmentation_with_labels_layer_and_missing_channel(make_napari_viewer, 
     before, after = (np.asarray(ln.get_ydata()) for ln in dock.axes.get_lines())
     assert abs(after[0] - before[0]) < 1e-3 and abs(after[-1] - before[-1]) < 1e-3 and np.nanmin(after - before) < -1
 
+    # the display layers are not the input: removing one changes nothing (the reconstruction is complete)
     viewer.layers.remove("normals blue")
+    assert dock.source.value is rec
+    _click_run(qtbot, dock)
+    assert np.array_equal(dock.result.wrinkle_mask, surf.wrinkle_mask)
+
+
+def test_missing_channel_and_no_reconstruction(make_napari_viewer, qtbot):
+    s = SkinSampleSettings(shape=(48, 48), pixel_size_mm=PS, seed=1, channels=("red", "white"))
+    viewer = make_napari_viewer(show=False)
+    dock = InterreflectionWidget(viewer)
     qtbot.mouseClick(dock.run_button.native, Qt.MouseButton.LeftButton)
-    assert dock.worker is None and "need red, green and blue" in dock.status.value
-    assert "missing blue" in dock.status.value
+    assert dock.worker is None and "no red/green/blue reconstruction" in dock.error.value
+    for data, kwargs, kind in reconstruction_layers(reconstruct(render_skin_sample(s), channels=("red", "white"))):
+        getattr(viewer, f"add_{kind}")(data, **kwargs)
+    assert dock.source.value is not None                                 # offered as soon as its layers appear
+    qtbot.mouseClick(dock.run_button.native, Qt.MouseButton.LeftButton)
+    qtbot.waitUntil(lambda: dock.worker is None, timeout=TIMEOUT_MS)
+    assert dock.status.value == "failed" and "need red, green and blue" in dock.error.value
+    assert "missing green, blue" in dock.error.value and dock.result is None
 
 
 def test_calibrate_w_against_a_reference_layer_then_run(make_napari_viewer, qtbot, skin):
@@ -111,7 +130,7 @@ def test_calibrate_w_against_a_reference_layer_then_run(make_napari_viewer, qtbo
     dock.method.value = "segmentation"
     assert _shown(dock, dock.reference) and _shown(dock, dock.calibrate_button)
     qtbot.mouseClick(dock.calibrate_button.native, Qt.MouseButton.LeftButton)
-    assert dock.worker is None and "choose a reference" in dock.status.value
+    assert dock.worker is None and "choose a reference" in dock.error.value
     # a PRIMOS-like reference of the same skin: own pixel size, smaller field, rotated and shifted
     ref, _ = simulate_reference(surf.height_mm, pixel_size_mm=PS, reference_pixel_size_mm=0.05, shape=(150, 150),
                                 rotation_deg=3.0, origin_mm=(1.5, -1.5), piston_mm=0.2, noise_mm=0.002)
@@ -128,17 +147,51 @@ def test_calibrate_w_against_a_reference_layer_then_run(make_napari_viewer, qtbo
     assert dock.result.params["segmentation"]["weight"] == pytest.approx(cal.weight)
 
 
-def test_normals_of_one_acquisition_are_never_mixed():
+def test_reconstructions_are_offered_once_each_by_owner():
     from types import SimpleNamespace
 
-    from napari_skinps._widgets.interreflection import _normals_layers
+    from napari_skinps._widgets.interreflection import _reconstructions
 
-    def layer(owner, ch):
-        return SimpleNamespace(metadata={"skinps_kind": "normals", "skinps_channel": ch, "skinps_owner": owner})
+    def layer(owner, ch, rec):
+        return SimpleNamespace(metadata={"skinps_kind": "normals", "skinps_channel": ch, "skinps_owner": owner,
+                                         "skinps_reconstruction": rec})
 
-    s01 = [layer("S01", c) for c in ("red", "green", "blue")]
-    s02_red = layer("S02", "red")  # S02 has only red reconstructed
-    chosen = _normals_layers(SimpleNamespace(layers=[*s01, s02_red]))
-    assert chosen == dict(zip(("red", "green", "blue"), s01))  # not S02's red with S01's green and blue
-    chosen = _normals_layers(SimpleNamespace(layers=[s02_red]))
-    assert list(chosen) == ["red"]  # incomplete: the dock then names the missing channels
+    r1, r2 = object(), object()
+    s01 = [layer("S01", c, r1) for c in ("red", "green", "blue")]
+    height = SimpleNamespace(metadata={"skinps_kind": "height", "skinps_reconstruction": object()})
+    chosen = _reconstructions(SimpleNamespace(layers=[*s01, height, layer("S02", "red", r2)]))
+    assert [(label, rec) for label, rec, _ in chosen] == [("S01", r1), ("S02", r2)]
+    assert chosen[0][2] is s01[0]
+
+
+def test_folder_input_and_save_as_the_cli_does(make_napari_viewer, qtbot, skin, tmp_path):
+    import json
+
+    from napari_skinps.io.native import read_height_tiff
+    from napari_skinps.reconstruction.pipeline import write_reconstruction
+
+    surf, rec = skin
+    folder = write_reconstruction(rec, tmp_path / "recon")
+    viewer = make_napari_viewer(show=False)
+    dock = InterreflectionWidget(viewer)
+    dock.add_folder(folder)
+    assert dock.source.value == folder and not dock.save_button.enabled
+    dock.method.value = "segmentation"
+    _click_run(qtbot, dock)
+    corr = viewer.layers["height corrected (segmentation)"].data
+    # the folder's normals are the Reconstruction's: the red height integrates back to its height (dct)
+    off = corr - viewer.layers["difference (corrected − red)"].data - rec["red"].height
+    assert np.nanstd(off) < 2e-5
+    assert _rms(corr, surf.height_mm) < _rms(rec["red"].height, surf.height_mm)
+    assert dock.save_button.enabled
+    out = tmp_path / "saved"
+    dock.save(folder=out)
+    qtbot.waitUntil(lambda: dock.worker is None, timeout=TIMEOUT_MS)
+    assert dock.status.value == f"saved to {out.resolve()}", dock.error.value
+    record = json.loads((out / "correction.json").read_text())
+    assert record["method"] == "segmentation" and record["input"] == str(folder.resolve())
+    h, ps, unit = read_height_tiff(out / "height_corrected.tif")
+    assert ps == pytest.approx(PS) and unit == "mm" and np.allclose(h, corr, equal_nan=True)
+    dock.save(folder=out)                                        # never over an existing output
+    qtbot.waitUntil(lambda: dock.worker is None, timeout=TIMEOUT_MS)
+    assert dock.status.value == "failed" and "not empty" in dock.error.value

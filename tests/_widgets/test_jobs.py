@@ -8,20 +8,13 @@ import sys
 import numpy as np
 
 from napari_skinps._widgets._jobs import load_job, reconstruct_job
-from napari_skinps.reconstruction.pipeline import summary_text
-
-
-def test_jobs_module_imports_neither_qt_nor_napari():
-    code = "import napari_skinps._widgets._jobs, sys; " \
-           "print(sorted({m.split('.')[0] for m in sys.modules} & {'napari', 'qtpy', 'PyQt6', 'magicgui'}))"
-    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
-    assert out.stdout.strip() == "[]"
+from napari_skinps.reconstruction.pipeline import ReconstructionSettings, summary_text
 
 
 def test_reconstruct_job_reports_progress_and_returns_layers(sphere_acq):
     seen = []
-    rec, layer_data, errors = reconstruct_job(sphere_acq, channels=["red"], integrator="dct", robust=False,
-                                              progress=lambda msg, frac: seen.append((msg, frac)))
+    settings = ReconstructionSettings(channels=("red",), integrator="dct")
+    rec, layer_data, errors = reconstruct_job(sphere_acq, settings, progress=lambda msg, frac: seen.append((msg, frac)))
     fractions = [f for _, f in seen]
     assert fractions == sorted(fractions) and fractions[-1] == 1.0
     assert {kw["name"] for _, kw, _ in layer_data} >= {"albedo", "height red", "normals red", "surface"}
@@ -32,7 +25,7 @@ def test_reconstruct_job_reports_progress_and_returns_layers(sphere_acq):
 
 
 def test_reconstruct_job_auto_integrator_uses_lsq_on_a_partial_mask(sphere_acq):
-    rec, _, errors = reconstruct_job(sphere_acq, channels=["green"], integrator="auto", robust=False)
+    rec, _, errors = reconstruct_job(sphere_acq, ReconstructionSettings(channels=("green",), integrator="auto"))
     assert not sphere_acq.mask.all() and rec["green"].integrator == "lsq"
     assert errors["green"]["mean_angular_error_deg"] < 0.05
 

@@ -230,3 +230,15 @@ def test_reconstructed_sample_feeds_both_docks(make_napari_viewer, qtbot, tmp_pa
     qtbot.waitUntil(lambda: len(profiles.profiles) == 2, timeout=5 * DEBOUNCE_MS + 2000)
     assert {ly.name for _, ly, _, _ in profiles.profiles} == {"height red", "height green"}
     assert profiles.table.rowCount() == 2 and profiles.error.value == ""
+
+
+def test_choices_come_from_the_registries_and_defaults_from_the_settings(make_napari_viewer):
+    from napari_skinps.roughness.measurement import FORM_CHOICES, MEMBERSHIP_RULES, MeasurementSettings
+    from napari_skinps.wrinkles.segmentation import SEGMENTATION_METHODS
+
+    dock = _dock(make_napari_viewer())
+    assert tuple(dock.method.choices) == tuple(SEGMENTATION_METHODS)
+    assert tuple(dock.form.choices) == FORM_CHOICES and set(dock.membership.choices) == set(MEMBERSHIP_RULES)
+    assert dock.measurement_settings() == MeasurementSettings(segmentation_params=dock.segmentation_params())
+    dock.membership.value = "overlap"
+    assert dock.measurement_settings().membership == "overlap"

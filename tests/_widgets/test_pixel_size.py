@@ -14,7 +14,7 @@ from napari_skinps._widgets.measurement import MeasurementWidget
 from napari_skinps._widgets.profiles import DEBOUNCE_MS, ProfilesWidget
 from napari_skinps._widgets.validation import ValidationWidget
 from napari_skinps._napari.layers import CHANNEL_KEY, GROUP_KEY, KIND_KEY
-from napari_skinps.roughness.measurement import MeasurementSettings, measure
+from napari_skinps.roughness.measurement import measure
 from napari_skinps.synthetic.rendering import SkinSampleSettings, skin_surface_for
 
 PX = 0.2  # mm

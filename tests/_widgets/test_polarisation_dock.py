@@ -7,11 +7,12 @@ import pytest
 from qtpy.QtCore import Qt
 from widget_helpers import nonblank
 
-from napari_skinps._widgets.polarisation import PolarisationWidget, roi_masks
+from napari_skinps._widgets.polarisation import PolarisationWidget, shapes_rois
 from napari_skinps._napari.layers import acquisition_layers
 from napari_skinps.synthetic.rendering import light_ring
 from napari_skinps.synthetic.rendering_polarised import render_polarised
 from napari_skinps.polarisation.umov import dop_table
+from napari_skinps.roi import roi_masks
 
 PS = 0.05
 TIMEOUT_MS = 60_000
@@ -79,7 +80,7 @@ def test_lobe_from_a_fit_and_from_a_specular_table(make_napari_viewer, qtbot, re
     _click(qtbot, dock, dock.separate_button)
     dock.channel.value = "red"
     assert dock.lobe.visible and not dock.table_file.visible
-    dock.lobe.value = "fit ρs, m to these images"
+    dock.lobe.value = "fit"
     _click(qtbot, dock, dock.shape_button)
     gt = render.acquisition.ground_truth.height_mm
     h = viewer.layers["height specular (torrance_sparrow) red"].data
@@ -88,7 +89,7 @@ def test_lobe_from_a_fit_and_from_a_specular_table(make_napari_viewer, qtbot, re
     table = specular_table_from_fits([TorranceSparrowParams(rho_s=0.15, m=0.35)] * 2 +
                                      [TorranceSparrowParams(rho_s=0.4, m=0.2)], ["II", "II", "V"], source="test")
     path = write_specular_table(table, tmp_path / "lobes.csv")
-    dock.lobe.value = "specular table row"
+    dock.lobe.value = "table"
     assert dock.table_file.visible and dock.skin_type.visible
     qtbot.mouseClick(dock.shape_button.native, Qt.MouseButton.LeftButton)
     assert dock.worker is None and "choose a specular table" in dock.error.value
@@ -101,6 +102,25 @@ def test_lobe_from_a_fit_and_from_a_specular_table(make_napari_viewer, qtbot, re
     assert np.corrcoef(h2[4:-4, 4:-4].ravel(), gt[4:-4, 4:-4].ravel())[0, 1] > 0.9
     dock.model.value = "ward"
     assert not dock.lobe.visible and not dock.table_file.visible
+    # the CLI's lights option, which the dock used to drop, and the integrator: the thesis mode runs too
+    dock.lights.value, dock.integrator.value = "max", "lsq"
+    _click(qtbot, dock, dock.shape_button)
+    h3 = viewer.layers["height specular (ward) red"].data
+    assert np.corrcoef(h3[4:-4, 4:-4].ravel(), gt[4:-4, 4:-4].ravel())[0, 1] > 0.8
+    assert dock.shape_result.shape.model == "ward"
+
+
+def test_choices_from_the_registries_and_defaults_from_the_settings(make_napari_viewer):
+    from napari_skinps.polarisation.specular_shape import LIGHT_MODES, SPECULAR_MODELS
+    from napari_skinps.polarisation.workflow import LOBE_SOURCES, PolarisationSettings
+    from napari_skinps.reconstruction.integration import INTEGRATORS
+
+    dock = PolarisationWidget(make_napari_viewer())
+    d = PolarisationSettings()
+    assert list(dock.model.choices) == list(SPECULAR_MODELS) and dock.model.value == d.model
+    assert list(dock.lobe.choices) == list(LOBE_SOURCES) and dock.lobe.value == d.lobe
+    assert list(dock.lights.choices) == list(LIGHT_MODES) and dock.lights.value == d.lights
+    assert list(dock.integrator.choices) == sorted(INTEGRATORS) and dock.integrator.value == d.integrator
 
 
 def test_rois_follow_translated_layers(make_napari_viewer, qtbot, render):
@@ -114,7 +134,7 @@ def test_rois_follow_translated_layers(make_napari_viewer, qtbot, render):
     viewer.add_shapes([left, right], shape_type="rectangle", name="regions", scale=(PS, PS), translate=offset,
                       features={"name": ["left", "right"]})
     image = viewer.layers["pol red"]
-    masks, warnings = roi_masks(viewer.layers["regions"], image, render.acquisition.shape)
+    masks, warnings = roi_masks(shapes_rois(viewer.layers["regions"], image), render.acquisition.shape)
     assert warnings == [] and masks["left"].sum() == 64 * 32 and masks["right"].sum() == 41 * 32
     assert masks["left"][:, :32].all() and masks["right"][10:51, 32:].all()
     dock = PolarisationWidget(viewer)
@@ -130,7 +150,8 @@ def test_rois_follow_translated_layers(make_napari_viewer, qtbot, render):
         assert tuple(viewer.layers[name].scale[-2:]) == pytest.approx((PS, PS))
     # drawn in world mm on an untranslated Shapes layer, the same rectangle gives the same mask
     world = viewer.add_shapes([left * PS + offset], shape_type="rectangle", name="world")
-    np.testing.assert_array_equal(roi_masks(world, image, render.acquisition.shape)[0]["roi 1"], masks["left"])
+    np.testing.assert_array_equal(roi_masks(shapes_rois(world, image), render.acquisition.shape)[0]["roi 1"],
+                                  masks["left"])
     # bad regions: a clear error, no worker
     far = viewer.add_shapes([np.array([[100.0, 100.0], [120.0, 120.0]])], shape_type="rectangle", name="far")
     dock.rois.value = far

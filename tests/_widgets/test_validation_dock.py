@@ -111,3 +111,20 @@ def test_dock_reports_a_failed_registration(setup, qtbot):
     np.save(tmp_path / "nopx.npy", np.zeros((20, 20), np.float32))
     load(qtbot, dock, tmp_path / "nopx.npy")
     assert "no pixel size" in dock.error.value
+
+
+def test_dock_choices_defaults_and_the_shared_scale_rule(setup, qtbot):
+    from napari_skinps.validation.reference_io import read_reference
+    from napari_skinps.validation.workflow import COARSE_CHOICES, ICP_CHOICES, ValidationSettings
+
+    viewer, dock, tmp_path, M = setup
+    assert tuple(dock.coarse.choices) == COARSE_CHOICES and tuple(dock.icp.choices) == ICP_CHOICES
+    assert dock.settings() == ValidationSettings()  # the dock's defaults are the settings' defaults
+    ref, _ = read_reference(tmp_path / "ref.tif")
+    np.save(tmp_path / "ref.npy", ref)  # no pixel size in the file: the dock's "reference px" supplies it
+    dock.pixel_size.value = RPS
+    load(qtbot, dock, tmp_path / "ref.npy")
+    click_and_wait(qtbot, dock, dock.run_button)
+    assert dock.error.value == "", dock.error.value
+    assert dock.result.reference_pixel_size_mm == pytest.approx(RPS)
+    assert abs(dock.result.registration.rotation_deg - ROT) < 0.2

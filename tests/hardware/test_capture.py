@@ -12,7 +12,7 @@ import pytest
 from napari_skinps.reconstruction import pipeline
 from napari_skinps.calibration.exposure import ExposureBalance
 from napari_skinps.calibration.file import Calibration, calibration_id, write_calibration
-from napari_skinps.calibration.lights import CalibrationError
+from napari_skinps.calibration.errors import CalibrationError
 from napari_skinps.calibration.scale import PixelScale
 from napari_skinps.hardware import ConnectionLost, ControllerTimeout, ProtocolError
 from napari_skinps.hardware.capture_records import CaptureAborted, CaptureError, CapturePlan, IncompleteCaptureError
@@ -79,7 +79,9 @@ def test_frames_are_the_commanded_led_colour_and_exposure(tmp_path):
         [(i, c, plan.exposures_us[c]) for i in range(4) for c in plan.colours]
     assert result.acquisition.channels == ("red", "green", "blue", "white")
     assert [f.exposure_us for f in result.frames] == [plan.exposures_us[c] for _ in range(4) for c in plan.colours]
-    assert all(f.exposure_s < 1e-3 for f in result.frames)  # time_scale=0: the device measures ~0 µs (ACT=)
+    # the record holds the pulse the device measured (ACT=), not the commanded time: with time_scale=0 the
+    # simulator does not wait, so the two differ (no wall-clock bound: the machine may be busy)
+    assert all(f.exposure_s != f.exposure_us * 1e-6 for f in result.frames)
 
 
 @pytest.mark.parametrize(("fault", "error"), [("no_reply", ControllerTimeout), ("garbled_reply", ProtocolError),

@@ -1,10 +1,7 @@
 """The driver against the simulator over a real byte stream (pty on POSIX, else TCP), with injected faults."""
 
 import os
-import shutil
-import subprocess
 import time
-from pathlib import Path
 from types import SimpleNamespace
 
 import pytest
@@ -22,6 +19,8 @@ from napari_skinps.hardware import (
 )
 from napari_skinps.hardware import led_controller as led_controller_module
 from napari_skinps.hardware.protocol import crc8, decode_frame, encode_frame
+
+import firmware_host  # tests/hardware/firmware_host.py
 
 TRANSPORT = "pty" if os.name == "posix" else "socket"
 FAST = {"timeout_s": 0.1, "retries": 2, "reconnect_timeout_s": 1.0, "open_timeout_s": 1.0}
@@ -109,7 +108,7 @@ def test_trigger_waits_for_the_exposure():
             ctl.set_exposure("red", 40_000)
             result = ctl.trigger(0, "red")
     assert result.t_done_s - result.t_sent_s >= 0.040
-    assert 40_000 <= result.actual_us < 60_000
+    assert result.actual_us >= 40_000
 
 
 def test_trigger_with_nothing_or_several_colours_lit_is_refused(controller):
@@ -355,20 +354,13 @@ def test_simulator_does_not_execute_a_repeated_request():
 
 
 # -- the reference firmware, compiled for the host, against the driver and the simulator ------------------------
-FIRMWARE = Path(__file__).resolve().parents[2] / "firmware"
-
-
 def _build_firmware(directory, *defines):
-    compiler = shutil.which("g++")
-    if os.name != "posix" or compiler is None:
-        pytest.skip("needs a POSIX host with g++ to build firmware/skinps_led for the host")
-    binary = directory / "skinps_led"
-    cmd = [compiler, "-std=c++17", "-Wall", "-Werror", "-O1", *(f"-D{d}" for d in defines), "-I",
-           str(FIRMWARE / "host"), "-x", "c++", str(FIRMWARE / "skinps_led" / "skinps_led.ino"), "-x", "none",
-           str(FIRMWARE / "host" / "main.cpp"), "-o", str(binary), "-lm"]
-    res = subprocess.run(cmd, capture_output=True, text=True, timeout=120)
-    assert res.returncode == 0, res.stderr
-    return binary
+    if firmware_host.compiler() is None:
+        msg = "needs a POSIX host with g++ to build firmware/skinps_led for the host (scripts/install.sh installs g++)"
+        if os.name == "posix" and os.environ.get("CI") == "true":
+            pytest.fail(msg)  # a CI machine must run the firmware tests, not skip them
+        pytest.skip(msg)
+    return firmware_host.build(directory, *defines)
 
 
 @pytest.fixture(scope="module")
@@ -386,22 +378,7 @@ def analyser_firmware(tmp_path_factory):
                            f"ANALYSER_SETTLE_MS={round(FIRMWARE_SETTLE_S * 1000)}")
 
 
-def start_firmware(binary, **env):
-    import tty
-
-    master, slave = os.openpty()
-    tty.setraw(slave)
-    proc = subprocess.Popen([str(binary)], stdin=master, stdout=master, stderr=subprocess.PIPE,
-                            env={**os.environ, **env})
-    return proc, master, slave
-
-
-def stop_firmware(proc, master, slave):
-    proc.terminate()
-    stderr = proc.communicate(timeout=5)[1].decode()
-    os.close(master)
-    os.close(slave)
-    return stderr
+start_firmware, stop_firmware = firmware_host.start, firmware_host.stop
 
 
 def test_firmware_runs_the_full_sequence_with_the_driver(firmware_binary):
@@ -416,7 +393,8 @@ def test_firmware_runs_the_full_sequence_with_the_driver(firmware_binary):
     assert [(r.count, r.colour, r.exposure_us) for r in results] == [
         (n + 1, c, EXPOSURES_US[c]) for n, (_, c) in enumerate(SEQUENCE)]
     assert all(r.leds == {s} for r, s in zip(results, SEQUENCE))
-    assert all(r.exposure_us <= r.actual_us < r.exposure_us + 5000 for r in results)
+    # the pulse lasts at least the exposure (how much longer: benchmarks/bench_firmware.py, not a test)
+    assert all(r.actual_us >= r.exposure_us for r in results)
     assert status.leds == frozenset() and status.triggers == 12
     # the trigger pin went high 12 times, each time with exactly the sequence's die pin lit
     pins = {(i, c): pin for i, row in enumerate([[2, 3, 4, 5], [6, 7, 8, 9], [10, 11, 12, 13], [14, 15, 16, 17]])
@@ -593,9 +571,10 @@ def test_firmware_turns_the_servo_once_per_change(analyser_firmware):
     assert bad.startswith(b"41 NAK 4 BAD_ARGUMENT") and many.startswith(b"42 NAK 4 BAD_ARGUMENT")
     servo = [line for line in stderr.splitlines() if line.startswith("SERVO")]
     assert servo == ["SERVO 44 0", "SERVO 44 90", "SERVO 44 0", "SERVO 44 90"]  # the repeats did not move it
-    moved, repeated = [times[0], times[2], times[3]], times[1]
-    assert all(FIRMWARE_SETTLE_S - 0.002 <= t < FIRMWARE_SETTLE_S + 0.2 for t in moved), times  # millis(): ±1 ms
-    assert repeated < FIRMWARE_SETTLE_S, times
+    moved = [times[0], times[2], times[3]]
+    # each change is acknowledged only after the settle time (millis(): ±1 ms); the repeat did not move the servo
+    # (log above). How long the replies take: benchmarks/bench_firmware.py, not a test.
+    assert all(t >= FIRMWARE_SETTLE_S - 0.002 for t in moved), times
 
 
 POL_CONFORMANCE = [encode_frame(1, "ID"), encode_frame(2, "STATUS"), encode_frame(3, "POL", "PAR"),

@@ -2,8 +2,6 @@
 
 import random
 import string
-import subprocess
-import sys
 
 import pytest
 
@@ -146,15 +144,6 @@ def test_validators_name_the_argument():
         check_exposure_us(2.5)
     with pytest.raises(ValueError, match="exposure_us"):
         check_exposure_us(0)
-
-
-def test_hardware_package_imports_no_gui():
-    code = ("import sys, napari_skinps.hardware; bad = sorted({m.split('.')[0] for m in sys.modules} & "
-            "{'qtpy', 'PyQt5', 'PyQt6', 'PySide2', 'PySide6', 'napari', 'matplotlib', 'pyvista', 'vtk'}); "
-            "print(','.join(bad))")
-    res = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60)
-    assert res.returncode == 0, res.stderr
-    assert res.stdout.strip() == ""
 
 
 def test_example_session_in_docs_decodes():

@@ -10,7 +10,8 @@ normals_to_rgb         ``(n + 1) / 2`` display image of a normal map.
 albedo_to_rgb          red, green, blue albedos on one common scale in [0, 1].
 main_channel           the channel shown by default (grey, else green, white, red, blue).
 auto_z_exaggeration    a 1-2-5 height factor that makes microrelief visible in 3D.
-METADATA keys          ``ACQUISITION_KEY``, ``KIND_KEY``, ``CHANNEL_KEY``, ``GROUP_KEY``.
+LayerError             bad data for a layer (a ``ValueError``).
+METADATA keys          ``ACQUISITION_KEY``, ``KIND_KEY``, ``CHANNEL_KEY``, ``GROUP_KEY``, ``RECONSTRUCTION_KEY``.
 
 Conventions
 -----------
@@ -31,6 +32,7 @@ from typing import Any
 import numpy as np
 
 from ..acquisition import GREY_WEIGHTS
+from ..errors import SkinpsError
 
 __all__ = [
     "ACQUISITION_KEY",
@@ -38,6 +40,8 @@ __all__ = [
     "GROUP_KEY",
     "KIND_KEY",
     "LayerDataTuple",
+    "LayerError",
+    "RECONSTRUCTION_KEY",
     "acquisition_layers",
     "albedo_to_rgb",
     "auto_z_exaggeration",
@@ -50,6 +54,11 @@ __all__ = [
 
 LayerDataTuple = tuple[Any, dict, str]
 
+
+class LayerError(SkinpsError, ValueError):
+    """Data that cannot be shown as the layers asked for (wrong shape or range, a missing channel)."""
+
+
 #: layer metadata key holding the :class:`~napari_skinps.acquisition.Acquisition` a layer shows.
 ACQUISITION_KEY = "skinps_acquisition"
 #: layer metadata key naming what a layer is: "acquisition", "mask", "true_height", "true_normals",
@@ -59,6 +68,8 @@ KIND_KEY = "skinps_kind"
 CHANNEL_KEY = "skinps_channel"
 #: layer metadata key with the name prefix shared by the layers of one acquisition.
 GROUP_KEY = "skinps_group"
+#: normals layer metadata key holding the :class:`~napari_skinps.reconstruction.pipeline.Reconstruction` shown.
+RECONSTRUCTION_KEY = "skinps_reconstruction"
 
 CHANNEL_COLORMAPS = {"red": "red", "green": "green", "blue": "blue", "white": "gray", "grey": "gray"}
 HEIGHT_COLORMAP = "viridis"
@@ -97,7 +108,7 @@ def main_channel(channels) -> str:
     """The channel to show by default: the first of ``MAIN_CHANNEL_ORDER`` present in ``channels``."""
     channels = tuple(channels)
     if not channels:
-        raise ValueError("main_channel: no channels given")
+        raise LayerError("main_channel: no channels given")
     return next((c for c in MAIN_CHANNEL_ORDER if c in channels), channels[0])
 
 
@@ -145,12 +156,12 @@ def rgb_to_normals(rgb: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """
     rgb = np.asarray(rgb)
     if rgb.ndim != 3 or rgb.shape[2] != 3:
-        raise ValueError(f"normals display image must be (H, W, 3); got shape {rgb.shape}")
+        raise LayerError(f"normals display image must be (H, W, 3); got shape {rgb.shape}")
     if not np.issubdtype(rgb.dtype, np.floating):
-        raise ValueError(f"normals display image must be float (n + 1) / 2 in [0, 1]; got dtype {rgb.dtype}")
+        raise LayerError(f"normals display image must be float (n + 1) / 2 in [0, 1]; got dtype {rgb.dtype}")
     rgb = rgb.astype(np.float32, copy=False)
     if np.nanmin(rgb) < 0 or np.nanmax(rgb) > 1:
-        raise ValueError("normals display image values must lie in [0, 1] ((n + 1) / 2)")
+        raise LayerError("normals display image values must lie in [0, 1] ((n + 1) / 2)")
     mask = np.any(rgb > 0, axis=-1)
     normals = 2.0 * rgb - 1.0
     normals[~mask] = np.nan
@@ -176,7 +187,7 @@ def albedo_to_rgb(albedos: dict[str, np.ndarray], mask: np.ndarray | None = None
     """
     missing = [c for c in _RGB if c not in albedos]
     if missing:
-        raise ValueError(f"albedo_to_rgb needs red, green and blue albedos; missing {missing}")
+        raise LayerError(f"albedo_to_rgb needs red, green and blue albedos; missing {missing}")
     rgb = np.stack([np.asarray(albedos[c], dtype=np.float32) for c in _RGB], axis=-1)
     rgb[~np.isfinite(rgb)] = 0.0
     inside = np.ones(rgb.shape[:2], bool) if mask is None else np.asarray(mask, dtype=bool)
@@ -231,9 +242,9 @@ def height_surface(height: np.ndarray, *, pixel_size_mm: float | None = None, ma
     """
     height = np.asarray(height, dtype=np.float32)
     if height.ndim != 2:
-        raise ValueError(f"height must be (H, W), got shape {height.shape}")
+        raise LayerError(f"height must be (H, W), got shape {height.shape}")
     if max_vertices < 4:
-        raise ValueError(f"max_vertices = {max_vertices} must be ≥ 4")
+        raise LayerError(f"max_vertices = {max_vertices} must be ≥ 4")
     h, w = height.shape
     step = max(1, int(np.ceil(np.sqrt(h * w / max_vertices))))
     while len(range(0, h, step)) * len(range(0, w, step)) > max_vertices:
@@ -356,10 +367,10 @@ def reconstruction_layers(rec, *, main: str | None = None, max_vertices: int = 2
     """
     channels = rec.channels
     if not channels:
-        raise ValueError("reconstruction has no channel results")
+        raise LayerError("reconstruction has no channel results")
     main = main or main_channel(channels)
     if main not in channels:
-        raise ValueError(f"main channel {main!r} was not reconstructed; choose one of {channels}")
+        raise LayerError(f"main channel {main!r} was not reconstructed; choose one of {channels}")
     px = rec.pixel_size_mm
     s2 = _scale2(px)
     mask = np.any([rec[c].mask for c in channels], axis=0)
@@ -382,7 +393,7 @@ def reconstruction_layers(rec, *, main: str | None = None, max_vertices: int = 2
         res = rec[ch]
         out.append((normals_to_rgb(res.normals, res.mask),
                     {"name": f"normals {ch}", "scale": s2, "rgb": True, "visible": False,
-                     "metadata": {KIND_KEY: "normals", CHANNEL_KEY: ch, **base}}, "image"))
+                     "metadata": {KIND_KEY: "normals", CHANNEL_KEY: ch, RECONSTRUCTION_KEY: rec, **base}}, "image"))
     for ch in channels:
         res = rec[ch]
         height = np.asarray(res.height, dtype=np.float32)

@@ -1,1 +1,30 @@
-"""The napari dock widgets of napari-skinps (Qt). One widget per file; the computation is elsewhere."""
+"""The napari docks of napari-skinps (Qt): thin shells over the stages' Qt-free orchestration functions.
+
+Docks (one per file; napari.yaml names them)
+--------------------------------------------
+::
+
+    reconstruction   "Reconstruction": acquisition, channels, integrator → per-channel layers and errors
+    capture          "Capture": LED controller (or the simulator) and camera → a raw acquisition
+    calibration      "Calibration": ColorChecker CCM, exposures, crosstalk, lights, flat field, pixel size, file
+    measurement      "Wrinkles & roughness": wrinkle labels, ROI measurement, report and exports
+    profiles         "Height profiles": height along drawn lines and their ISO 4287 values
+    interreflection  "Interreflection correction": segmentation / gradient-spread methods, before/after
+    validation       "Validation": register a reference height map, overlay, RMS and l2 table
+    polarisation     "Polarisation": separation, DOP, Umov table, shape from specular
+
+Shared parts
+------------
+::
+
+    _worker            WorkerDockMixin: one thread worker at a time, busy/done/failed, errors in the dock
+    _layer_update      add_or_update_layers: replace same-named layers instead of duplicating them
+    _coords            pixel coordinates across layers, a layer's pixel size from its scale
+    _plot_base         a matplotlib figure in a dock that follows napari's theme
+    _jobs              the Reconstruction dock's worker bodies (Qt-free)
+    _capture_jobs      the Capture dock's worker bodies (Qt-free)
+    _calibration_jobs  the Calibration dock's worker bodies (Qt-free)
+    _calibration_inputs, _calibration_lights, _calibration_rig, _calibration_scale   rows of the Calibration dock
+    viewer3d           the PyVista 3D window
+    launch             open napari on an acquisition with the Reconstruction dock (``skinps view``)
+"""

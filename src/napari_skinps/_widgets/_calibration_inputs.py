@@ -3,67 +3,24 @@
 A :class:`StackInput` is an image-stack layer already in the viewer (lights on the leading axis, e.g. the
 ``"<name> red"`` layers the plugin's reader adds, or any ``(K, H, W)`` / ``(K, H, W, 3)`` image layer) with an
 optional mask Labels layer, or an acquisition file (``.skinps.tif``, UW psmImages ``.txt`` list, DiLiGenT folder)
-read by :func:`napari_skinps.io.native.load_acquisition`. A chosen layer wins over the file. :func:`gather` turns the
-choice into arrays; it may read a file and so runs in the dock's thread worker.
+read by :func:`napari_skinps.io.native.load_acquisition`. A chosen layer wins over the file.
+:func:`~._calibration_jobs.gather` turns the choice into arrays; it may read a file and so runs in the dock's
+thread worker.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 from magicgui.widgets import ComboBox, FileEdit
 
 from .._napari.layers import ACQUISITION_KEY, CHANNEL_KEY
+from ..errors import UsageError
 
-__all__ = ["Gathered", "StackInput", "gather"]
+__all__ = ["StackInput"]
 
 _FILTER = "*.skinps.tif *.skinps.tiff *.txt"
-
-
-@dataclass(frozen=True)
-class Gathered:
-    """What a :class:`StackInput` points at, as arrays.
-
-    Parameters
-    ----------
-    name : str
-        Layer name or file path (recorded in the calibration's sources).
-    stack : (K, H, W) float64 ndarray
-        Linear images of the chosen channel (a file: grey; a reader layer: its channel) divided by the
-        acquisition's light intensities and exposure when known.
-    mask : (H, W) bool ndarray or None
-        The chosen Labels layer > 0, else the acquisition's mask.
-    acquisition : Acquisition or None
-        When the input is a file or a reader layer (its per-channel stacks, saturation, lights).
-    """
-
-    name: str
-    stack: np.ndarray
-    mask: np.ndarray | None
-    acquisition: object | None
-
-
-def gather(spec) -> Gathered:
-    """Arrays of a :meth:`StackInput.spec` (reads the file if the spec names one)."""
-    kind, name, data, acq, channel, mask = spec
-    if kind == "file":
-        from ..io.native import load_acquisition
-
-        acq = load_acquisition(name)
-        channel = "grey" if "grey" in acq.available_channels else acq.channels[0]
-    if acq is not None:
-        stack = acq.normalised_stack(channel)
-    else:
-        stack = np.asarray(data, dtype=np.float64)
-        if stack.ndim == 4 and stack.shape[-1] in (3, 4):  # an RGB stack: grey, as the acquisition's "grey"
-            stack = stack[..., :3].mean(axis=-1)
-        if stack.ndim != 3:
-            raise ValueError(f"layer {name!r}: need an image stack (K lights, H, W), got shape {stack.shape}")
-    if mask is None and acq is not None:
-        mask = acq.mask
-    return Gathered(str(name), stack, None if mask is None else np.asarray(mask) > 0, acq)
 
 
 class StackInput:
@@ -90,7 +47,7 @@ class StackInput:
             box.reset_choices()
 
     def spec(self):
-        """``(kind, name, data, acquisition, channel, mask)``; ValueError when neither a layer nor a file is set."""
+        """``(kind, name, data, acquisition, channel, mask)``; UsageError when neither a layer nor a file is set."""
         mask = None if self.mask.value is None else np.asarray(self.mask.value.data)
         layer = self.layer.value
         if layer is not None:
@@ -101,7 +58,7 @@ class StackInput:
             return "layer", layer.name, layer.data, acq, channel, mask
         path = self.file.value
         if path is None or str(path) in ("", ".") or not Path(path).exists():
-            raise ValueError(f"{self.what}: choose an image-stack layer or an existing acquisition file "
+            raise UsageError(f"{self.what}: choose an image-stack layer or an existing acquisition file "
                              f"(got {str(path)!r})")
         return "file", str(path), None, None, None, mask
 

@@ -36,8 +36,11 @@ def cancellable(progress, cancel_event):
     return report
 
 
-def reconstruct_job(acq, *, channels, integrator: str, robust: bool, progress=None):
+def reconstruct_job(acq, settings, *, progress=None):
     """Everything the dock runs off the GUI thread (Qt-free): reconstruct, build the layers, evaluate.
+
+    ``settings`` is a :class:`~napari_skinps.reconstruction.pipeline.ReconstructionSettings`, the object
+    ``skinps reconstruct`` builds from its options.
 
     Returns ``(reconstruction, layer_data, errors)``; ``errors`` is :func:`~napari_skinps.reconstruction.pipeline.evaluate`'s
     dict, or ``{"_failed": message}`` when the evaluation raised (the reconstruction is still shown).
@@ -45,7 +48,7 @@ def reconstruct_job(acq, *, channels, integrator: str, robust: bool, progress=No
     from .._napari.layers import reconstruction_layers
     from ..reconstruction.pipeline import evaluate, reconstruct
 
-    rec = reconstruct(acq, channels=channels, integrator=integrator, robust=robust, progress=progress)
+    rec = reconstruct(acq, settings, progress=progress)
     if progress is not None:
         progress("preparing layers", 1.0)
     layer_data = reconstruction_layers(rec)

@@ -1,13 +1,11 @@
 """The "Calibration" dock: ColorChecker → CCM (ΔE2000 table, before/after images) → exposures → crosstalk →
 lights → flat field → scale → save.
 
-One tab per group of steps; each step is a button that runs alone. A thin view over
-:func:`~napari_skinps.calibration.colour_checker.detect_chart`, :func:`~napari_skinps.calibration.colour_checker.patch_statistics`,
-:func:`~napari_skinps.calibration.colour_correction.calibrate_chart`,
-:func:`~napari_skinps.calibration.exposure.balance_exposures` and
-:func:`~napari_skinps.calibration.file.write_calibration` here, and (in ``_calibration_rig``,
-``_calibration_lights``, ``_calibration_scale``) crosstalk, flat field, chrome / matte sphere, ruler and
-checkerboard. Detection, the fit, the spheres, the flat field and the checkerboard run in a thread worker.
+One tab per group of steps; each step is a button that runs alone. A thin view over the steps of
+:mod:`napari_skinps.calibration.workflow` (the ones ``skinps calibrate`` runs): chart, exposure and saving here,
+crosstalk, flat field, chrome / matte sphere, ruler and checkerboard in ``_calibration_rig``,
+``_calibration_lights``, ``_calibration_scale``; options default to the steps' settings dataclasses. Detection,
+the fit, the spheres, the flat field and the checkerboard run in a thread worker (``_calibration_jobs``).
 
 The chart's four corners live in a Points layer ("chart corners": top-left (dark skin), top-right, bottom-right,
 bottom-left of the patch grid): "Detect chart" fills it; or "Sample patches" creates it empty for four clicks
@@ -23,9 +21,12 @@ import numpy as np
 from magicgui.widgets import CheckBox, ComboBox, Container, FloatSpinBox, Label, LineEdit, ProgressBar, PushButton
 from qtpy.QtWidgets import QTableWidget, QTableWidgetItem, QTabWidget, QVBoxLayout, QWidget
 
-from ..calibration.file import Calibration, read_calibration, write_calibration
-from ..calibration.colour_checker import NEUTRAL_PATCHES, PATCH_NAMES, patch_polygons, patch_statistics
+from ..calibration.colour_checker import PATCH_NAMES, patch_polygons, patch_statistics
 from ..calibration.colour_correction import CCM_METHODS
+from ..calibration.exposure import DEFAULT_CHANNELS
+from ..calibration.file import Calibration
+from ..calibration.workflow import ChartSettings, ExposureSettings, linear_rgb, run_exposure, save_calibration
+from ._calibration_jobs import chart_job, detect_job
 from ._calibration_lights import LightSteps
 from ._calibration_rig import RigSteps
 from ._calibration_scale import ScaleSteps
@@ -35,21 +36,7 @@ from ._worker import WorkerDockMixin, disconnect_quietly
 __all__ = ["CalibrationWidget"]
 
 CORNERS_LAYER, PATCHES_LAYER, CORRECTED_SUFFIX = "chart corners", "chart patches", " (colour-corrected)"
-
-
-def _detect(image):
-    from ..calibration.colour_checker import detect_chart
-
-    img = np.asarray(image, dtype=np.float32)
-    return detect_chart(img / max(float(img.max()), 1e-12))
-
-
-def _fit(image, corners, method, white_preservation, saturation_level):
-    from ..calibration.colour_correction import calibrate_chart
-
-    res = calibrate_chart(image, corners=corners, method=method, white_preservation=white_preservation,
-                          saturation_level=saturation_level, exclude_saturated=True)
-    return res, res.colour_correction.apply(np.asarray(image, dtype=np.float64)).astype(np.float32)
+STRONGEST = "strongest"  # reference-channel choice: ExposureSettings.reference_channel None
 
 
 class CalibrationWidget(WorkerDockMixin, QWidget):
@@ -67,15 +54,25 @@ class CalibrationWidget(WorkerDockMixin, QWidget):
         self.sample_button = PushButton(text="1. Sample patches at the 4 corner points",
                                         tooltip=f"click the corners into the '{CORNERS_LAYER}' Points layer: "
                                                 "dark skin's corner first, then clockwise")
-        self.method = ComboBox(label="CCM method", choices=CCM_METHODS, value="Cheung 2004")
-        self.white = CheckBox(text="white preservation (neutral stays neutral)", value=False)
+        chart, exposure = ChartSettings(), ExposureSettings()
+        self.margin = FloatSpinBox(label="patch margin", value=chart.margin, min=0.0, max=0.45, step=0.05,
+                                   tooltip="fraction of each patch cell left out on each side")
+        self.black_level = FloatSpinBox(label="black level", value=chart.black_level, min=0.0, max=1e6,
+                                        tooltip="subtracted from the chart image first (camera units)")
+        self.method = ComboBox(label="CCM method", choices=CCM_METHODS, value=chart.method)
+        self.white = CheckBox(text="white preservation (neutral stays neutral)", value=chart.white_preservation)
+        self.exclude_saturated = CheckBox(text="leave saturated patches out of the fit",
+                                          value=chart.exclude_saturated)
         self.fit_button = PushButton(text="2. Fit colour correction")
         self.table = QTableWidget(len(PATCH_NAMES), 3)
         self.table.setHorizontalHeaderLabels(["patch", "ΔE00 before", "ΔE00 after"])
         self.table.setMinimumHeight(220)
         self.delta_e = Label(value="")
-        self.exposure_ms = [FloatSpinBox(label=f"{c} exposure (ms)", value=10.0, min=0.001, max=1e5, step=0.5)
-                            for c in ("red", "green", "blue")]
+        self.exposure_ms = [FloatSpinBox(label=f"{c} exposure (ms)", value=t, min=0.001, max=1e5, step=0.5)
+                            for c, t in zip(DEFAULT_CHANNELS, exposure.exposure_ms)]
+        self.reference = ComboBox(label="reference channel", choices=[STRONGEST, *DEFAULT_CHANNELS],
+                                  value=exposure.reference_channel or STRONGEST,
+                                  tooltip="the channel that keeps its exposure")
         self.balance_button = PushButton(text="3. Balance exposures (neutral row)")
         self.exposures = Label(value="")
         self.path = LineEdit(label="calibration file", value=str(Path.cwd() / "calibration.json"))
@@ -92,12 +89,14 @@ class CalibrationWidget(WorkerDockMixin, QWidget):
         self.scale = ScaleSteps(self)  # ruler, checkerboard
         chart = QWidget()
         chart_layout = QVBoxLayout(chart)
-        chart_layout.addWidget(Container(widgets=[self.image, self.detect_button, self.sample_button, self.method,
-                                                  self.white, self.fit_button, self.delta_e]).native)
+        chart_layout.addWidget(Container(widgets=[self.image, self.black_level, self.margin, self.detect_button,
+                                                  self.sample_button, self.method, self.white, self.exclude_saturated,
+                                                  self.fit_button, self.delta_e]).native)
         chart_layout.addWidget(self.table)
         self.tabs = QTabWidget()
         self.tabs.addTab(chart, "chart · CCM")
-        for title, widgets in (("exposure · crosstalk", [*self.exposure_ms, self.balance_button, self.exposures,
+        for title, widgets in (("exposure · crosstalk", [*self.exposure_ms, self.reference, self.balance_button,
+                                                         self.exposures,
                                                          *self.rig.crosstalk_widgets]),
                                ("lights", self.lights.widgets), ("flat field", self.rig.flat_widgets),
                                ("scale", self.scale.widgets)):
@@ -195,18 +194,27 @@ class CalibrationWidget(WorkerDockMixin, QWidget):
         self._update_enabled()
 
     # ----------------------------------------------------------------------------- steps
-    def _rgb(self):
-        return np.asarray(self.image.value.data)[..., :3]
+    def store(self, result, label, status: str) -> None:
+        """Keep a step's :class:`~napari_skinps.calibration.workflow.StepResult`; show its summary and warnings."""
+        self.calibration = result.calibration
+        label.value = result.summary + "".join(f"\nwarning: {w}" for w in result.warnings)
+        self.status.value = status
+        self.error.value = ""
 
-    def _saturation(self):
-        data = self.image.value.data
-        return float(np.iinfo(data.dtype).max) if np.dtype(data.dtype).kind in "ui" else None
+    def _raw(self):
+        return np.asarray(self.image.value.data)
+
+    def _chart_settings(self) -> ChartSettings:
+        return ChartSettings(corners=self.corners(), margin=self.margin.value, black_level=self.black_level.value,
+                             method=self.method.value, white_preservation=self.white.value,
+                             exclude_saturated=self.exclude_saturated.value)
 
     def detect(self, *_):
         """Step 1: find the chart (colour-checker-detection) and show its corners and patches."""
         from napari.qt.threading import create_worker
 
-        self._start(create_worker(_detect, self._rgb(), _ignore_errors=True), self._on_detected, "detecting…")
+        rgb = linear_rgb(self._raw(), self.black_level.value)[0]
+        self._start(create_worker(detect_job, rgb, _ignore_errors=True), self._on_detected, "detecting…")
 
     def sample(self, *_):
         """Step 1 by hand: patch statistics inside the 4 points of the corners layer (created empty if missing)."""
@@ -226,7 +234,8 @@ class CalibrationWidget(WorkerDockMixin, QWidget):
             return
         self._draw_patches()
         try:
-            stats = patch_statistics(self._rgb(), self.corners(), saturation_level=self._saturation())
+            rgb, sat = linear_rgb(self._raw(), self.black_level.value, name=self.image.value.name)
+            stats = patch_statistics(rgb, self.corners(), margin=self.margin.value, saturation_level=sat)
         except ValueError as exc:
             self._show_error(str(exc))
             return
@@ -243,21 +252,18 @@ class CalibrationWidget(WorkerDockMixin, QWidget):
         """Step 2: CCM from the patches inside the current corners (detected first if there are none)."""
         from napari.qt.threading import create_worker
 
-        worker = create_worker(_fit, self._rgb(), self.corners(), self.method.value, self.white.value,
-                               self._saturation(), _ignore_errors=True)
+        worker = create_worker(chart_job, self._raw(), self._chart_settings(), self.calibration,
+                               self.image.value.name, _ignore_errors=True)
         self._start(worker, self._on_fitted, "fitting the colour correction…")
 
     def _on_fitted(self, result):
         res, corrected = result
-        self.chart = res
+        self.chart = res.result
         if self.corners() is None:
-            self.set_corners(res.corners)
-        for i, (name, before, after) in enumerate(res.delta_e_table()):
+            self.set_corners(self.chart.corners)
+        for i, (name, before, after) in enumerate(self.chart.delta_e_table()):
             for j, text in enumerate((name, f"{before:.2f}", f"{after:.2f}")):
                 self.table.setItem(i, j, QTableWidgetItem(text))
-        s = res.colour_correction.summary()
-        self.delta_e.value = (f"ΔE2000 mean {s['delta_e_before_mean']:.2f} → {s['delta_e_after_mean']:.2f}, "
-                              f"max {s['delta_e_before_max']:.2f} → {s['delta_e_after_max']:.2f}")
         img = self.image.value
         name = img.name + CORRECTED_SUFFIX
         # the corrected image stays linear (as the chart image) and is displayed like it: same contrast and gamma
@@ -268,37 +274,26 @@ class CalibrationWidget(WorkerDockMixin, QWidget):
         else:
             self.viewer.add_image(corrected, name=name, rgb=True, scale=img.scale, translate=img.translate,
                                   **display)
-        source = {"from": img.name, "corners_rc": res.corners.round(2).tolist(), "detected": res.detected}
-        self.calibration = self.calibration.updated("chart", source, colour_correction=res.colour_correction)
-        left_out = [PATCH_NAMES[i] for i in np.flatnonzero(res.patches.saturated)]
-        self.status.value = (f"colour correction fitted on {len(res.colour_correction.used_patches)} patches"
-                             + (f"; saturated, left out: {', '.join(left_out)}" if left_out else ""))
+        self.store(res, self.delta_e, "colour correction fitted")
 
     def balance(self, *_):
         """Step 3: exposure times that make R, G, B equal on the neutral row (chart under each LED colour)."""
-        from ..calibration.exposure import balance_exposures
-
+        ref = self.reference.value
+        settings = ExposureSettings(exposure_ms=tuple(w.value for w in self.exposure_ms), corners=self.corners(),
+                                    margin=self.margin.value, black_level=self.black_level.value,
+                                    reference_channel=None if ref == STRONGEST else ref)
         try:
-            stats = patch_statistics(self._rgb(), self.corners(), saturation_level=self._saturation())
-            n = list(NEUTRAL_PATCHES)
-            bal = balance_exposures(stats.values[n], exposure_times_s=[w.value / 1e3 for w in self.exposure_ms],
-                                    saturation_level=self._saturation(), saturated=stats.saturated[n])
+            res = run_exposure(self._raw(), settings, self.calibration, name=self.image.value.name)
         except ValueError as exc:
             self._show_error(str(exc))
             return
-        self.calibration = self.calibration.updated("exposure", {"from": self.image.value.name}, exposure=bal)
-        self.exposures.value = ("exposures: " + ", ".join(f"{c} {1e3 * t:.4g} ms"
-                                                           for c, t in bal.exposure_times_s.items())
-                                + f" (reference {bal.reference_channel})")
-        self.error.value = ""
+        self.store(res, self.exposures, "exposures balanced")
 
     def save(self, *_):
         """Last step: merge the steps done here into the calibration file (created if missing) and write it."""
         path = Path(self.path.value)
         try:
-            base = read_calibration(path) if path.exists() else Calibration()
-            merged = base.merged_with(self.calibration, device=self.device.value)
-            write_calibration(merged, path, overwrite=True)
+            merged = save_calibration(self.calibration, path, device=self.device.value)
         except (OSError, ValueError) as exc:
             self._show_error(str(exc))
             return

@@ -16,9 +16,10 @@ from magicgui.widgets import CheckBox, ComboBox, Container, FileEdit, Label, Lin
 from qtpy.QtCore import QObject, Signal
 from qtpy.QtWidgets import QVBoxLayout, QWidget
 
-from ..acquisition import AcquisitionMetadata
-from ..hardware.camera import CAMERA_BACKENDS
-from ..hardware.capture_records import DEFAULT_EXPOSURES_US, CaptureError, CapturePlan
+from ..acquisition import CHANNELS
+from ..errors import SkinpsError
+from ..hardware.camera import camera_backends
+from ..hardware.capture_records import DEFAULT_EXPOSURES_US, CapturePlan, capture_metadata
 from ..hardware.protocol import MAX_EXPOSURE_US
 from ..hardware.rig import SIMULATOR, list_controller_ports, load_capture_calibration
 from ._capture_jobs import camera_spec, capture_job, connect_job, operator_polariser, preview_frames
@@ -28,7 +29,7 @@ from ._worker import WorkerDockMixin
 __all__ = ["CaptureWidget"]
 
 PREVIEW_LAYER = "capture preview"
-COLOURS = ("red", "green", "blue", "white")
+COLOURS = CHANNELS  # red, green, blue, white: the dies of each LED, in the acquisition's channel order
 
 
 class _Relay(QObject):
@@ -56,7 +57,7 @@ class CaptureWidget(WorkerDockMixin, QWidget):
 
         self.port = ComboBox(label="controller", choices=list_controller_ports(), value=SIMULATOR)
         self.refresh_button = PushButton(text="Rescan ports")
-        self.camera = ComboBox(label="camera", choices=sorted(CAMERA_BACKENDS), value="simulated")
+        self.camera = ComboBox(label="camera", choices=camera_backends(), value="simulated")
         self.camera_device = LineEdit(label="camera device", value="",
                                       tooltip="opencv: index (0) or path; replay: folder or .skinps.tif")
         self.calibration = FileEdit(label="calibration", mode="r", filter="*.skinps.tif *.json", value="")
@@ -190,7 +191,7 @@ class CaptureWidget(WorkerDockMixin, QWidget):
 
     # ----------------------------------------------------------------------------- capture
     def plan(self) -> CapturePlan:
-        """The capture plan the fields describe (raises ``ValueError`` for bad values)."""
+        """The capture plan the fields describe (raises :class:`CaptureSetupError` for bad values)."""
         colours = COLOURS if self.white.value else COLOURS[:3]
         return CapturePlan(exposures_us={c: int(self.exposures[c].value) for c in colours}, colours=colours,
                            polariser_states=("parallel", "crossed") if self.polarised.value else ("none",))
@@ -200,10 +201,11 @@ class CaptureWidget(WorkerDockMixin, QWidget):
         if self.rig is None:
             self.error.value = "connect the controller first"
             return
-        subject = self.subject_id.value.strip()
         output = str(self.output.value or "")
-        if not subject:
-            self.error.value = "enter a pseudonymous subject ID (e.g. S017) before capturing"
+        try:  # the subject-ID rule (capture_metadata → AcquisitionMetadata), before anything starts
+            metadata = capture_metadata(self.subject_id.value, body_site=self.site.value)
+        except SkinpsError as exc:
+            self.error.value = str(exc)
             return
         if output in ("", "."):
             self.error.value = "choose where to save the acquisition ('save as')"
@@ -216,14 +218,14 @@ class CaptureWidget(WorkerDockMixin, QWidget):
 
         try:
             plan = self.plan()
-        except ValueError as exc:
+        except SkinpsError as exc:
             self.error.value = str(exc)
             return
         self._abort.clear()
         set_polariser = operator_polariser(self._relay.polariser.emit, self._proceed, self._abort,
                                            camera=self.rig.camera)  # not called when the controller has a motor
         worker = create_worker(capture_job, self.rig, plan, output=Path(output), abort=self._abort,
-                               metadata=AcquisitionMetadata(subject_id=subject, body_site=self.site.value.strip()),
+                               metadata=metadata,
                                progress=self._report, set_polariser=set_polariser, _ignore_errors=True)
         self._start(worker, self._on_captured, "capturing…")
 
@@ -261,7 +263,7 @@ class CaptureWidget(WorkerDockMixin, QWidget):
 
     def _on_error(self, exc: Exception) -> None:
         self.continue_button.visible = False
-        text = str(exc) if isinstance(exc, (CaptureError, ValueError, OSError)) else f"{type(exc).__name__}: {exc}"
+        text = str(exc) if isinstance(exc, (SkinpsError, ValueError, OSError)) else f"{type(exc).__name__}: {exc}"
         self.error.value = text
         self.status.value = "aborted" if "aborted" in text else "failed"
 

@@ -5,7 +5,7 @@ from __future__ import annotations
 __all__ = ["open_viewer"]
 
 
-def open_viewer(acq, *, run: bool = True, integrator: str = "dct", robust: bool = False,
+def open_viewer(acq, *, run: bool = True, integrator: str = "auto", robust: bool = False,
                 open_3d: bool = False, show: bool = True):
     """A napari viewer showing ``acq``, the Reconstruction dock docked, optionally already reconstructing.
 

@@ -1,11 +1,14 @@
 """The "Wrinkles & roughness" dock: detect wrinkles into an editable Labels layer, measure ROIs, export.
 
-A thin view over the library: "Detect wrinkles" runs :func:`napari_skinps.wrinkles.segmentation.segment_wrinkles` and
-"Measure" runs :func:`napari_skinps.roughness.measurement.measure` (both in a napari thread worker), "Export" calls
-:func:`napari_skinps.io.report.write_report`. The detected wrinkles become a Labels layer with the height layer's
-scale and translate; the user corrects it with napari's own paint / erase / fill tools (undoable with Ctrl+Z).
-"Measure" reads the Labels layer's *current* data, so hand edits count, and stores the per-wrinkle table as
-the layer's ``features`` (``index`` = label value, shown in the status bar on hover).
+A thin view over the measurement stage (:mod:`napari_skinps.roughness.workflow`, the same as ``skinps measure``):
+"Detect wrinkles" runs :func:`~napari_skinps.roughness.workflow.detect_wrinkles` and "Measure"
+:func:`~napari_skinps.roughness.workflow.run_measurement` (both in a napari thread worker), "Export" writes the
+report with :class:`~napari_skinps.roughness.workflow.MeasurementOutputs`. Defaults and choices come from
+:class:`~napari_skinps.roughness.measurement.MeasurementSettings` and the registries. The detected wrinkles
+become a Labels layer with the height layer's scale and translate; the user corrects it with napari's own paint /
+erase / fill tools (undoable with Ctrl+Z). "Measure" reads the Labels layer's *current* data, so hand edits
+count, and stores the per-wrinkle table as the layer's ``features`` (``index`` = label value, shown in the status
+bar on hover).
 
 Seeds (Points layer) and ROIs (Shapes layer: rectangles and polygons) are mapped to the height layer's pixels
 through ``scale`` and ``translate``. ROIs restrict detection (to their union) and are the evaluation areas of
@@ -24,11 +27,12 @@ from magicgui.widgets import (CheckBox, ComboBox, Container, FloatSpinBox, Label
 from qtpy.QtWidgets import (QAbstractItemView, QFileDialog, QTableWidget, QTableWidgetItem, QTabWidget,
                             QVBoxLayout, QWidget)
 
+from ..errors import UsageError
 from .._napari.layers import ACQUISITION_KEY, CHANNEL_KEY, KIND_KEY
-from ..roughness import measurement
-from ..roughness.measurement import FORM_CHOICES, MeasurementSettings
-from ..roi import ROI, roi_mask
-from ..wrinkles.segmentation import SEGMENTATION_METHODS, SegmentationParams, segment_wrinkles
+from ..roi import ROI, roi_masks
+from ..roughness.measurement import FORM_CHOICES, MEMBERSHIP_RULES, MeasurementSettings
+from ..roughness.workflow import HeightSource, MeasurementOutputs, detect_wrinkles, run_measurement
+from ..wrinkles.segmentation import SEGMENTATION_METHODS, SegmentationError, SegmentationParams
 from ._coords import pixel_size_of, to_pixels
 from ._worker import WorkerDockMixin, disconnect_quietly
 
@@ -66,9 +70,13 @@ class MeasurementWidget(WorkerDockMixin, QWidget):
         super().__init__()
         self.viewer = napari_viewer
         self.report = None  #: the last :class:`~napari_skinps.roughness.measurement.MeasurementReport`
+        self._source = None  # the HeightSource the last report was measured on
 
+        defaults = MeasurementSettings()
         self.height = ComboBox(label="height", choices=self._height_choices, nullable=True)
-        self.method = ComboBox(label="method", choices=list(SEGMENTATION_METHODS), value="watershed",
+        self.method = ComboBox(label="method", choices=list(SEGMENTATION_METHODS),
+                               value=defaults.segmentation if defaults.segmentation in SEGMENTATION_METHODS
+                               else next(iter(SEGMENTATION_METHODS)),
                                tooltip="watershed: thesis §4.6.3 (Gaussian high-pass + watershed); sato / frangi "
                                        "/ meijering: scikit-image valley filters as well")
         self.param_widgets = self._param_widgets()
@@ -79,10 +87,16 @@ class MeasurementWidget(WorkerDockMixin, QWidget):
                                      "the measurement areas")
         self.labels = ComboBox(label="wrinkle labels", choices=self._layer_choices("Labels"), nullable=True,
                                tooltip="Labels layer measured (edit it with napari's paint / erase tools)")
-        self.form = ComboBox(label="form removal", choices=list(FORM_CHOICES), value="plane")
-        self.short_cutoff = FloatSpinBox(label="λs (mm, 0 = off)", value=0.0, min=0.0, max=100.0, step=0.01)
-        self.cutoff = FloatSpinBox(label="λc (mm, 0 = off)", value=0.0, min=0.0, max=1000.0, step=0.1)
-        self.fractal = CheckBox(text="fractal dimension", value=True)
+        self.form = ComboBox(label="form removal", choices=list(FORM_CHOICES), value=defaults.form)
+        self.short_cutoff = FloatSpinBox(label="λs (mm, 0 = off)", value=defaults.short_cutoff_mm or 0.0, min=0.0,
+                                         max=100.0, step=0.01)
+        self.cutoff = FloatSpinBox(label="λc (mm, 0 = off)", value=defaults.cutoff_mm or 0.0, min=0.0, max=1000.0,
+                                   step=0.1)
+        self.fractal = CheckBox(text="fractal dimension", value=bool(defaults.fractal_methods))
+        self.membership = ComboBox(label="wrinkle in ROI by", choices=sorted(MEMBERSHIP_RULES),
+                                   value=defaults.membership,
+                                   tooltip="centroid: the wrinkle's centroid lies in the ROI; overlap: at least "
+                                           "half of its pixels do")
         self.detect_button = PushButton(text="Detect wrinkles")
         self.measure_button = PushButton(text="Measure")
         self.export_button = PushButton(text="Export CSV/JSON…", enabled=False)
@@ -96,8 +110,8 @@ class MeasurementWidget(WorkerDockMixin, QWidget):
         self._form = Container(widgets=[
             self.height, Label(value="segmentation"), self.method, params, self.seeds, self.rois,
             self.detect_button, Label(value="measurement"), self.labels, self.form, self.short_cutoff,
-            self.cutoff, self.fractal, self.measure_button, self.export_button, self.progress, self.status,
-            self.error])
+            self.cutoff, self.fractal, self.membership, self.measure_button, self.export_button, self.progress,
+            self.status, self.error])
         self.roi_table = self._table()
         self.wrinkle_table = self._table()
         self.tabs = QTabWidget()
@@ -143,7 +157,7 @@ class MeasurementWidget(WorkerDockMixin, QWidget):
         return out
 
     def segmentation_params(self) -> SegmentationParams:
-        """The parameters as typed (raises ``SegmentationError`` / ``ValueError`` on bad values)."""
+        """The parameters as typed (raises ``SegmentationError`` on bad values)."""
         optional = {f.name for f in dataclasses.fields(SegmentationParams) if _optional(f)}
         kw = {}
         for name, w in self.param_widgets.items():
@@ -151,7 +165,8 @@ class MeasurementWidget(WorkerDockMixin, QWidget):
                 try:
                     kw[name] = tuple(float(t) for t in w.value.replace(";", ",").split(",") if t.strip())
                 except ValueError:
-                    raise ValueError(f"{name}: expected comma-separated numbers in mm, got {w.value!r}") from None
+                    raise SegmentationError(f"{name}: expected comma-separated numbers in mm, "
+                                            f"got {w.value!r}") from None
             else:
                 kw[name] = None if name in optional and w.value == 0 else float(w.value)
         return SegmentationParams(**kw)
@@ -183,32 +198,32 @@ class MeasurementWidget(WorkerDockMixin, QWidget):
 
     # ------------------------------------------------------------------ inputs
     def _inputs(self):
-        """``(height layer, height_mm, pixel_size_mm, [ROI], roi union mask or None)``; ValueError if bad."""
+        """``(height layer, HeightSource, [ROI])``; ValueError if bad (checked here, before any worker starts)."""
         layer = self.height.value
         if layer is None:
-            raise ValueError("no height layer: open a sample and run the Reconstruction dock first")
+            raise UsageError("no height layer: open a sample and run the Reconstruction dock first")
         px = pixel_size_of(layer)  # ValueError if non-square or scale ≠ metadata
         if px is None:
-            raise ValueError(f"height layer {layer.name!r} has no pixel size (scale 1 and no "
+            raise UsageError(f"height layer {layer.name!r} has no pixel size (scale 1 and no "
                              f"metadata['pixel_size_mm']); measurements are in mm and need a calibrated map")
         z = np.asarray(layer.data, dtype=np.float32)
-        rois, union = [], None
+        rois = []
         shapes = self.rois.value
         if shapes is not None:
             kept = [(v, t) for v, t in zip(shapes.data, shapes.shape_type) if t in ROI_TYPES]
             if not kept:
-                raise ValueError(f"ROI layer {shapes.name!r} has no rectangle or polygon; draw one or choose "
+                raise UsageError(f"ROI layer {shapes.name!r} has no rectangle or polygon; draw one or choose "
                                  f"no ROI layer to measure the whole map")
             rois = [ROI(to_pixels(v, shapes, layer), kind=t, name=f"roi{i + 1}") for i, (v, t) in enumerate(kept)]
-            union = np.logical_or.reduce([roi_mask(r, z.shape).mask for r in rois])  # RoiError if empty/outside
-        return layer, z, float(px), rois, union
+            roi_masks(rois, z.shape)  # RoiError (a ValueError) now if one is empty or outside the map
+        return layer, HeightSource(z, float(px), metadata=self._metadata(), description=layer.name), rois
 
     def _seeds_px(self, layer):
         points = self.seeds.value
         if points is None:
             return None
         if len(points.data) == 0:
-            raise ValueError(f"seed layer {points.name!r} has no points; add points on wrinkles or choose "
+            raise UsageError(f"seed layer {points.name!r} has no points; add points on wrinkles or choose "
                              f"no seed layer")
         return to_pixels(points.data, points, layer)
 
@@ -218,10 +233,10 @@ class MeasurementWidget(WorkerDockMixin, QWidget):
         return next(iter(acqs.values())).metadata.to_dict() if len(acqs) == 1 else {}
 
     def measurement_settings(self) -> MeasurementSettings:
-        """The dock's filter settings (labels come from the Labels layer, so no segmentation runs here)."""
+        """The dock's settings (segmentation = what "Detect wrinkles" runs; "Measure" takes the Labels layer)."""
         return MeasurementSettings(form=self.form.value, short_cutoff_mm=self.short_cutoff.value or None,
-                                   cutoff_mm=self.cutoff.value or None, segmentation="none",
-                                   segmentation_params=self.segmentation_params(),
+                                   cutoff_mm=self.cutoff.value or None, segmentation=self.method.value,
+                                   segmentation_params=self.segmentation_params(), membership=self.membership.value,
                                    fractal_methods=MeasurementSettings().fractal_methods if self.fractal.value
                                    else ())
 
@@ -231,14 +246,14 @@ class MeasurementWidget(WorkerDockMixin, QWidget):
         from napari.qt.threading import create_worker
 
         try:
-            layer, z, px, _rois, union = self._inputs()
+            layer, source, rois = self._inputs()
             seeds = self._seeds_px(layer)
-            params = self.segmentation_params()
+            settings = self.measurement_settings()
         except ValueError as exc:
             self._show_error(str(exc))
             return
-        worker = create_worker(segment_wrinkles, z, pixel_size_mm=px, method=self.method.value, params=params,
-                               mask=union, seeds=seeds, _ignore_errors=True)
+        worker = create_worker(detect_wrinkles, source, settings, rois=rois or None, seeds=seeds, _ignore_errors=True)
+        px = source.pixel_size_mm
         self._start(worker, lambda labels: self._on_detected(layer, labels, px),
                     f"detecting wrinkles in {layer.name}…")
 
@@ -269,24 +284,28 @@ class MeasurementWidget(WorkerDockMixin, QWidget):
         from napari.qt.threading import create_worker
 
         try:
-            layer, z, px, rois, _union = self._inputs()
-            settings = self.measurement_settings()
+            layer, source, rois = self._inputs()
+            # the dock measures the Labels layer (detected, maybe edited), never re-detects: the report says
+            # segmentation "none" with the parameters (their cutoff_mm is the reference of the wrinkle depths)
+            settings = dataclasses.replace(self.measurement_settings(), segmentation="none")
             labels_layer = self.labels.value
             labels = None
             if labels_layer is not None:
                 labels = np.array(labels_layer.data, dtype=np.int32)  # a copy: painting may go on meanwhile
-                if labels.shape != z.shape:
-                    raise ValueError(f"labels layer {labels_layer.name!r} has shape {labels.shape}, the height "
-                                     f"{layer.name!r} {z.shape}; choose the labels detected on this height")
+                if labels.shape != source.height.shape:
+                    raise UsageError(f"labels layer {labels_layer.name!r} has shape {labels.shape}, the height "
+                                     f"{layer.name!r} {source.height.shape}; choose the labels detected on this "
+                                     f"height")
         except ValueError as exc:
             self._show_error(str(exc))
             return
-        worker = create_worker(measurement.measure, z, pixel_size_mm=px, rois=rois or None, labels=labels,
-                               settings=settings, metadata=self._metadata(), _ignore_errors=True)
-        self._start(worker, lambda rep: self._on_measured(rep, labels_layer), "measuring…")
+        worker = create_worker(run_measurement, source, settings, rois=rois or None, labels=labels,
+                               _ignore_errors=True)
+        self._start(worker, lambda run: self._on_measured(run, labels_layer), "measuring…")
 
-    def _on_measured(self, report, labels_layer) -> None:
-        self.report = report
+    def _on_measured(self, run, labels_layer) -> None:
+        self.report, self._source = run.report, run.source
+        report = run.report
         self._fill_roi_table(report)
         self._fill_wrinkle_table(report)
         if labels_layer is not None and labels_layer in self.viewer.layers:
@@ -343,7 +362,7 @@ class MeasurementWidget(WorkerDockMixin, QWidget):
         When ``<stem>.csv`` exists (the file dialog asked to replace it) its JSON and wrinkle CSV are replaced
         with it; otherwise an existing JSON or wrinkle CSV of that name is an error and nothing is written.
         """
-        from ..io.report import output_paths, write_report
+        from ..io.report import output_paths
 
         if self.report is None:
             self._show_error("nothing to export: click Measure first")
@@ -353,8 +372,7 @@ class MeasurementWidget(WorkerDockMixin, QWidget):
             path = path.with_suffix(".csv")
         try:
             csv_existed = output_paths(path)["csv"].exists()
-            written = write_report(self.report, path, overwrite=csv_existed,
-                                   source=self.height.value.name if self.height.value is not None else None)
+            written = MeasurementOutputs(report=path, overwrite=csv_existed).write(self.report, self._source)
         except (OSError, ValueError) as exc:
             self._show_error(f"export failed: {exc}")
             return None

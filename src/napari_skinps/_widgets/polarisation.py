@@ -1,14 +1,15 @@
-""""Polarisation" dock: thin shell over :mod:`napari_skinps.polarisation.separation`, :mod:`~napari_skinps.polarisation.umov` and
-:mod:`~napari_skinps.polarisation.specular_shape`.
+""""Polarisation" dock: a thin shell over :mod:`napari_skinps.polarisation.workflow` (what ``skinps polarisation``
+runs).
 
 Pick an acquisition layer whose acquisition has parallel and crossed images (``Acquisition.polariser``) and, for
 the Umov table, a Shapes layer of regions (rectangles or polygons, drawn over the image; each shape is one ROI,
-named by its ``name`` feature/property when present). "Separate" runs the separation and the Umov table in a
-thread worker and adds ``specular <ch>``, ``diffuse <ch>`` and ``DOP <ch>`` (one plane per light) with the
-pixel size as scale. "Shape from specular" runs the thesis §5.6 algorithm with the chosen model and adds
-``height specular (<model>) <ch>`` and ``normals specular <ch>``. For Torrance–Sparrow the lobe is the built-in
-default, fitted to these images, or a skin type's row of a specular table CSV (``skinps specular-table``), as
-:func:`napari_skinps.polarisation.skin_specular.specular_lobe` chooses it for the CLI.
+named by its ``name`` feature/property when present). "Separate" runs
+:func:`~napari_skinps.polarisation.workflow.run_polarisation` (separation, Umov table and fits) in a thread
+worker and adds ``specular <ch>``, ``diffuse <ch>`` and ``DOP <ch>`` (one plane per light) with the pixel size as
+scale. "Shape from specular" runs :func:`~napari_skinps.polarisation.workflow.specular_channel` with the chosen
+model, lobe (:data:`~napari_skinps.polarisation.workflow.LOBE_SOURCES`), lights and integrator, and adds
+``height specular (<model>) <ch>`` and ``normals specular <ch>``. Choices come from the registries, defaults from
+:class:`~napari_skinps.polarisation.workflow.PolarisationSettings`.
 """
 
 from __future__ import annotations
@@ -18,73 +19,85 @@ from magicgui.widgets import ComboBox, Container, FileEdit, Label, ProgressBar, 
 from napari.qt.threading import create_worker
 from qtpy.QtWidgets import QVBoxLayout, QWidget
 
-from .._napari.layers import ACQUISITION_KEY, CHANNEL_KEY, HEIGHT_COLORMAP, KIND_KEY, normals_to_rgb
-from ..polarisation.separation import separate_acquisition
-from ..roi import RoiError, roi_mask, rois_from_shapes
-from ..polarisation.skin_specular import read_specular_table, specular_lobe
-from ..polarisation.specular_shape import SPECULAR_MODELS, shape_from_specular, specular_height
-from ..polarisation.umov import dop_table, umov_fit
+from .._napari.layers import ACQUISITION_KEY, CHANNEL_KEY, GROUP_KEY, HEIGHT_COLORMAP, KIND_KEY, normals_to_rgb
+from ..polarisation.separation import PolarisationError
+from ..polarisation.skin_specular import read_specular_table
+from ..polarisation.specular_shape import LIGHT_MODES, SPECULAR_MODELS
+from ..polarisation.workflow import (LOBE_SOURCES, PolarisationSettings, run_polarisation, specular_channel,
+                                     umov_summary)
+from ..reconstruction.integration import INTEGRATORS
+from ..roi import RoiError, roi_masks, rois_from_shapes
 from ._coords import to_pixels
+from ._layer_update import add_or_update_layers
 from ._worker import WorkerDockMixin, disconnect_quietly
 
-__all__ = ["PolarisationWidget"]
+__all__ = ["PolarisationWidget", "separation_layers", "shape_layers", "shapes_rois"]
+
+_DEFAULTS = PolarisationSettings()
 
 
-def roi_masks(shapes_layer, image_layer, shape) -> tuple[dict | None, list[str]]:
-    """``({name: (H, W) bool}, [clipping warnings])`` of a Shapes layer's rectangles/polygons on an image layer.
+def shapes_rois(shapes_layer, image_layer) -> list:
+    """ROIs (:class:`napari_skinps.roi.ROI`, in ``image_layer``'s pixels) of a Shapes layer; ``[]`` without one.
 
-    Each shape is mapped to ``image_layer``'s pixels through both layers' ``scale`` and ``translate``
-    (:func:`._coords.to_pixels`) and rasterised by :func:`napari_skinps.roi.roi_mask`; it is named by the
-    layer's ``name`` feature when present, else ``"roi <i>"``. ``(None, [])`` without a layer or shapes.
+    Each shape is mapped to the image's pixels through both layers' ``scale`` and ``translate``
+    (:func:`._coords.to_pixels`); it is named by the layer's ``name`` feature when present, else ``"roi <i>"``.
 
     Raises
     ------
     RoiError
-        A shape that is not a rectangle or polygon, is empty or lies entirely outside the image, or two shapes
-        with the same name.
+        A shape that is not a rectangle or polygon.
     """
     if shapes_layer is None or len(shapes_layer.data) == 0:
-        return None, []
+        return []
     feats = getattr(shapes_layer, "features", None)
     n = len(shapes_layer.data)
     names = ([str(v) for v in feats["name"]] if feats is not None and "name" in feats
              else [f"roi {i + 1}" for i in range(n)])
-    if len(set(names)) != n:
-        raise RoiError(f"Shapes layer {shapes_layer.name!r}: region names must be unique, got {names}")
     pixels = [to_pixels(v, shapes_layer, image_layer) for v in shapes_layer.data]
-    rois = rois_from_shapes(pixels, shapes_layer.shape_type, names=names)  # already in pixels: scale 1
-    masks = [roi_mask(r, shape) for r in rois]
-    return {m.roi.name: m.mask for m in masks}, [m.warning for m in masks if m.warning]
+    return rois_from_shapes(pixels, shapes_layer.shape_type, names=names)  # already in pixels: scale 1
 
 
-def separate_job(acq, rois):
-    """Worker body (no Qt): separation, Umov table and fits."""
-    sep = separate_acquisition(acq)
-    mask = None if rois is None else np.any(list(rois.values()), axis=0)
-    return sep, dop_table(sep, rois=rois), umov_fit(sep, mask=mask)
+def _image(data, name, scale, translate, metadata, **kwargs) -> tuple:
+    lead = data.ndim - (3 if kwargs.get("rgb") else 2)  # per-light stacks: leading axes of scale 1, translate 0
+    return (data, {"name": name, "scale": (1.0,) * lead + tuple(scale),
+                   "translate": (0.0,) * lead + tuple(translate), "metadata": metadata, **kwargs}, "image")
 
 
-#: Lobe choices of the dock for Torrance–Sparrow (label → specular_lobe arguments).
-LOBES = ("default lobe (amplitude fitted)", "fit ρs, m to these images", "specular table row")
+def separation_layers(sep, translate=(0.0, 0.0)) -> list[tuple]:
+    """Layer-data tuples ``specular <ch>``, ``diffuse <ch>``, ``DOP <ch>`` of a separation (no napari import)."""
+    ps = sep.source.pixel_size_mm
+    scale = (ps or 1.0,) * 2
+    out = []
+    for c, ch in enumerate(sep.channels):
+        base = {CHANNEL_KEY: ch, "pixel_size_mm": ps}
+        dop_top = float(np.nanpercentile(sep.dop[..., c], 99.5)) or 1.0
+        out += [_image(sep.specular[..., c], f"specular {ch}", scale, translate, {KIND_KEY: "specular", **base},
+                       colormap="gray"),
+                _image(sep.diffuse[..., c], f"diffuse {ch}", scale, translate, {KIND_KEY: "diffuse", **base},
+                       colormap="gray"),
+                _image(sep.dop[..., c], f"DOP {ch}", scale, translate, {KIND_KEY: "dop", **base}, colormap="magma",
+                       contrast_limits=(0.0, dop_top))]
+    return out
 
 
-def shape_job(sep, channel, model, pixel_size_mm, lobe=LOBES[0], table=None, skin_type=None):
-    """Worker body (no Qt): shape from specular of one channel. Torrance–Sparrow takes its lobe from
-    :func:`~napari_skinps.polarisation.skin_specular.specular_lobe` (the model scale is fitted unless the lobe was)."""
-    c = sep.channels.index(channel)
-    params, fit_scale, fit = None, True, None
-    if model == "torrance_sparrow":
-        use_table = lobe == LOBES[2]
-        params, fit = specular_lobe(sep.specular[..., c], sep.light_dirs, diffuse=sep.diffuse[..., c],
-                                    mask=sep.source.mask,
-                                    fit=lobe == LOBES[1], skin_type=skin_type if use_table else None,
-                                    table=table if use_table else None)
-        fit_scale = fit is None
-    res = shape_from_specular(sep.specular[..., c], sep.diffuse[..., c], sep.light_dirs, model=model,
-                              params=params, mask=sep.source.mask, fit_scale=fit_scale)
-    lobe_text = "" if params is None else (f"lobe ρs {params.rho_s:.4g}, m {params.m:.3f}" +
-                                           (f" (fitted, R² {fit.r2:.2f})" if fit is not None else ""))
-    return channel, model, res, specular_height(res, pixel_size_mm=pixel_size_mm), lobe_text
+def shape_layers(sc, pixel_size_mm, translate=(0.0, 0.0)) -> list[tuple]:
+    """Layer-data tuples ``height specular (<model>) <ch>`` and ``normals specular <ch>`` of a SpecularChannel."""
+    model, ch = sc.shape.model, sc.channel
+    scale = (pixel_size_mm or 1.0,) * 2
+    meta = {CHANNEL_KEY: ch, "pixel_size_mm": pixel_size_mm, "unit": "mm" if pixel_size_mm else "px",
+            "model": model}
+    return [_image(sc.height, f"height specular ({model}) {ch}", scale, translate, {KIND_KEY: "height", **meta},
+                   colormap=HEIGHT_COLORMAP),
+            _image(normals_to_rgb(sc.shape.normals, sc.shape.mask), f"normals specular {ch}", scale, translate,
+                   {KIND_KEY: "normals", **meta}, rgb=True)]
+
+
+def _table_value(rows, channels) -> dict:
+    keys = list(dict.fromkeys((r.light, r.phase_angle_deg, r.region) for r in rows))
+    cell = {(r.light, r.region, r.channel): r for r in rows}
+    data = [[k[0], f"{k[1]:.1f}", k[2], *[f"{cell[(k[0], k[2], ch)].mean:.4f} ± {cell[(k[0], k[2], ch)].sd:.4f}"
+                                         for ch in channels]] for k in keys]
+    return {"data": data, "index": list(range(len(keys))), "columns": ["light", "phase (°)", "region", *channels]}
 
 
 class PolarisationWidget(WorkerDockMixin, QWidget):
@@ -93,25 +106,26 @@ class PolarisationWidget(WorkerDockMixin, QWidget):
     def __init__(self, napari_viewer):
         super().__init__()
         self.viewer = napari_viewer
-        self.separation = None     #: the last :class:`~napari_skinps.polarisation.separation.PolarisationSeparation`
-        self.rows = None           #: the last Umov table rows
-        self.fits = None           #: the last Umov fits
-        self.shape_result = None   #: the last :class:`~napari_skinps.polarisation.specular_shape.SpecularShape`
-        self._roi_warnings = []    #: clipping warnings of the ROIs of the last separation
+        self.result = None         #: the last :class:`~napari_skinps.polarisation.workflow.PolarisationResult`
+        self.shape_result = None   #: the last :class:`~napari_skinps.polarisation.workflow.SpecularChannel`
+        self._translate, self._owner = (0.0, 0.0), None
         self.acquisition = ComboBox(label="acquisition", choices=self._acquisition_choices, nullable=True)
         self.rois = ComboBox(label="ROIs (shapes)", choices=self._shapes_choices, nullable=True,
                              tooltip="each shape is one region of the Umov table; empty: the whole image")
         self.separate_button = PushButton(text="Separate (S, D, P) + Umov table")
         self.table = Table(value={"data": [], "index": [], "columns": []})
         self.fit_label = Label(value="")
-        self.model = ComboBox(label="model", choices=list(SPECULAR_MODELS), value="torrance_sparrow")
+        self.model = ComboBox(label="model", choices=list(SPECULAR_MODELS), value=_DEFAULTS.model)
         self.channel = ComboBox(label="channel", choices=[])
-        self.lobe = ComboBox(label="lobe", choices=list(LOBES), value=LOBES[0],
+        self.lobe = ComboBox(label="lobe", choices=[(text, key) for key, text in LOBE_SOURCES.items()],
+                             value=_DEFAULTS.lobe,
                              tooltip="Torrance–Sparrow ρs, m: the built-in default, a fit to these images (near-flat "
                                      "skin), or a skin type's row of a specular table (skinps specular-table)")
         self.table_file = FileEdit(label="specular table", mode="r", filter="*.csv")
         self.skin_type = ComboBox(label="skin type", choices=[])
-        self.specular_table = None  #: the SpecularTable read from ``table_file``
+        self.lights = ComboBox(label="lights", choices=list(LIGHT_MODES), value=_DEFAULTS.lights,
+                               tooltip="residual over all lights, or the brightest specular light only (thesis)")
+        self.integrator = ComboBox(label="integrator", choices=sorted(INTEGRATORS), value=_DEFAULTS.integrator)
         self.shape_button = PushButton(text="Shape from specular", enabled=False)
         self.progress = ProgressBar(min=0, max=100, value=0)
         self.status = Label(value="")
@@ -120,8 +134,8 @@ class PolarisationWidget(WorkerDockMixin, QWidget):
         for label in (self.status, self.error, self.fit_label):
             label.native.setWordWrap(True)
         self._form = Container(widgets=[self.acquisition, self.rois, self.separate_button, self.table,
-                                        self.fit_label, self.model, self.lobe, self.table_file,
-                                        self.skin_type, self.channel, self.shape_button,
+                                        self.fit_label, self.model, self.lobe, self.table_file, self.skin_type,
+                                        self.lights, self.integrator, self.channel, self.shape_button,
                                         self.progress, self.status, self.error])
         layout = QVBoxLayout(self)
         layout.addWidget(self._form.native)
@@ -135,6 +149,16 @@ class PolarisationWidget(WorkerDockMixin, QWidget):
         for ev in (napari_viewer.layers.events.inserted, napari_viewer.layers.events.removed):
             ev.connect(self._refresh)
         self._refresh()
+
+    @property
+    def separation(self):
+        """The last :class:`~napari_skinps.polarisation.separation.PolarisationSeparation` (None before)."""
+        return None if self.result is None else self.result.separation
+
+    @property
+    def rows(self):
+        """The last Umov table rows (None before)."""
+        return None if self.result is None else self.result.rows
 
     # ------------------------------------------------------------------ inputs
     def _acquisition_choices(self, _w=None):
@@ -160,7 +184,7 @@ class PolarisationWidget(WorkerDockMixin, QWidget):
     def _update_enabled(self):
         busy = self.worker is not None
         self.separate_button.enabled = not busy
-        self.shape_button.enabled = not busy and self.separation is not None
+        self.shape_button.enabled = not busy and self.result is not None
 
     # ------------------------------------------------------------------ separation
     def separate(self, *_):
@@ -172,99 +196,81 @@ class PolarisationWidget(WorkerDockMixin, QWidget):
         # a layer on the acquisition's pixel grid (the choice came from one, so there is one)
         layer = next(ly for ly in self.viewer.layers if ly.metadata.get(ACQUISITION_KEY) is acq)
         self._translate = tuple(float(t) for t in layer.translate[-2:])  # results sit where the images are
+        self._owner = layer.metadata.get(GROUP_KEY, layer.name)
         try:
-            rois, self._roi_warnings = roi_masks(self.rois.value, layer, acq.shape)
+            rois = shapes_rois(self.rois.value, layer)
+            roi_masks(rois, acq.shape)  # a bad region is refused here, before the worker
         except RoiError as exc:
             self.error.value = str(exc)
             return
-        self._start(create_worker(separate_job, acq, rois), self._on_separated, "separating…")
+        self._start(create_worker(run_polarisation, acq, PolarisationSettings(), rois=rois), self._on_separated,
+                    "separating…")
 
-    def _on_separated(self, out):
-        sep, rows, fits = out
-        self.separation, self.rows, self.fits = sep, rows, fits
-        ps = sep.source.pixel_size_mm or 1.0
-        scale = (ps, ps)
-        for c, ch in enumerate(sep.channels):
-            base = {CHANNEL_KEY: ch, "pixel_size_mm": sep.source.pixel_size_mm}
-            self._set_layer(f"specular {ch}", sep.specular[..., c], scale, {KIND_KEY: "specular", **base},
-                            colormap="gray")
-            self._set_layer(f"diffuse {ch}", sep.diffuse[..., c], scale, {KIND_KEY: "diffuse", **base},
-                            colormap="gray")
-            self._set_layer(f"DOP {ch}", sep.dop[..., c], scale, {KIND_KEY: "dop", **base}, colormap="magma",
-                            contrast_limits=(0.0, float(np.nanpercentile(sep.dop[..., c], 99.5)) or 1.0))
+    def _on_separated(self, result):
+        self.result = result
+        sep = result.separation
+        add_or_update_layers(self.viewer, separation_layers(sep, self._translate), owner=self._owner)
         channels = list(sep.channels)
-        keys = list(dict.fromkeys((r.light, r.phase_angle_deg, r.region) for r in rows))
-        cell = {(r.light, r.region, r.channel): r for r in rows}
-        self.table.value = {
-            "data": [[k[0], f"{k[1]:.1f}", k[2], *[f"{cell[(k[0], k[2], ch)].mean:.4f} ± "
-                                                    f"{cell[(k[0], k[2], ch)].sd:.4f}" for ch in channels]]
-                     for k in keys],
-            "index": list(range(len(keys))), "columns": ["light", "phase (°)", "region", *channels]}
-        self.fit_label.value = "; ".join(f"{ch}: P ≈ {f.a:.3g}/albedo + {f.b:.3f} (R² {f.r2:.2f})"
-                                         for ch, f in fits.items())
+        self.table.value = _table_value(result.rows, channels)
+        self.fit_label.value = "\n".join(umov_summary(result.umov))
         self.channel.choices = channels
         self.channel.value = channels[0]
         inv = max(f["invalid"] for f in sep.fractions.values())
         self.status.value = "; ".join([f"separated {len(sep.pairs)} lights × {len(channels)} channels; invalid ≤ "
-                                       f"{100 * inv:.1f} %", *self._roi_warnings])
+                                       f"{100 * inv:.1f} %", *result.roi_warnings])
 
     # ------------------------------------------------------------------ shape from specular
     def _on_lobe(self, *_):
         ts = self.model.value == "torrance_sparrow"
         self.lobe.visible = ts
-        self.table_file.visible = self.skin_type.visible = ts and self.lobe.value == LOBES[2]
+        self.table_file.visible = self.skin_type.visible = ts and self.lobe.value == "table"
 
     def _on_table(self, *_):
         path = self.table_file.value
-        self.specular_table, self.skin_type.choices = None, []
+        self.skin_type.choices = []
         if not path or not str(path).strip() or not path.is_file():
             return
         try:
-            self.specular_table = read_specular_table(path)
+            table = read_specular_table(path)
         except (OSError, ValueError) as exc:
             self.error.value = str(exc)
             return
         self.error.value = ""
-        self.skin_type.choices = list(self.specular_table.skin_types)
+        self.skin_type.choices = list(table.skin_types)
+
+    def settings(self) -> PolarisationSettings:
+        """The dock's shape-from-specular settings (raises PolarisationError for an incomplete lobe choice)."""
+        ts = self.model.value == "torrance_sparrow"
+        lobe = self.lobe.value if ts else _DEFAULTS.lobe
+        table = skin_type = None
+        if lobe == "table":
+            if not self.skin_type.value:
+                raise PolarisationError("choose a specular table CSV (skinps specular-table) and a skin type of it")
+            table, skin_type = self.table_file.value, self.skin_type.value
+        return PolarisationSettings(shape_from_specular=True, model=self.model.value, lobe=lobe,
+                                    specular_table=table, skin_type=skin_type, lights=self.lights.value,
+                                    integrator=self.integrator.value)
 
     def run_shape(self, *_):
-        if self.separation is None:
+        if self.result is None:
             self.error.value = "separate first"
             return
-        table = skin_type = None
-        if self.model.value == "torrance_sparrow" and self.lobe.value == LOBES[2]:
-            if self.specular_table is None or self.skin_type.value is None:
-                self.error.value = "choose a specular table CSV (skinps specular-table) and a skin type of it"
-                return
-            table, skin_type = self.specular_table, self.skin_type.value
-        self._start(create_worker(shape_job, self.separation, self.channel.value, self.model.value,
-                                  self.separation.source.pixel_size_mm, self.lobe.value, table, skin_type),
-                    self._on_shape, f"shape from specular ({self.model.value})…")
+        try:
+            settings = self.settings()
+        except (PolarisationError, OSError) as exc:
+            self.error.value = str(exc)
+            return
+        self._start(create_worker(specular_channel, self.result.separation, self.channel.value, settings),
+                    self._on_shape, f"shape from specular ({settings.model})…")
 
-    def _on_shape(self, out):
-        ch, model, res, height, lobe_text = out
-        self.shape_result = res
-        ps = self.separation.source.pixel_size_mm or 1.0
-        meta = {CHANNEL_KEY: ch, "pixel_size_mm": self.separation.source.pixel_size_mm,
-                "unit": "mm" if self.separation.source.pixel_size_mm else "px", "model": model}
-        self._set_layer(f"height specular ({model}) {ch}", height, (ps, ps), {KIND_KEY: "height", **meta},
-                        colormap=HEIGHT_COLORMAP)
-        self._set_layer(f"normals specular {ch}", normals_to_rgb(res.normals, res.mask), (ps, ps),
-                        {KIND_KEY: "normals", **meta}, rgb=True)
-        self.status.value = (f"{ch}: shape from specular ({model}), specular evidence on "
-                             f"{100 * float(res.evidence[res.mask].mean()):.0f} % of the pixels"
-                             + (f"; {lobe_text}" if lobe_text else ""))
-
-    def _set_layer(self, name, data, scale, metadata, **kwargs):
-        # per-light stacks (K, H, W) get leading axes of scale 1 / translate 0
-        lead = (data.ndim - (3 if kwargs.get("rgb") else 2))
-        scale = (1.0,) * lead + tuple(scale)
-        translate = (0.0,) * lead + tuple(getattr(self, "_translate", (0.0, 0.0)))
-        if name in self.viewer.layers:
-            layer = self.viewer.layers[name]
-            layer.data, layer.scale, layer.translate, layer.metadata = data, scale, translate, metadata
-        else:
-            self.viewer.add_image(data, name=name, scale=scale, translate=translate, metadata=metadata, **kwargs)
+    def _on_shape(self, sc):
+        self.shape_result = sc
+        ps = self.result.separation.source.pixel_size_mm
+        add_or_update_layers(self.viewer, shape_layers(sc, ps, self._translate), owner=self._owner)
+        lobe = sc.lobe_text()
+        self.status.value = (f"{sc.channel}: shape from specular ({sc.shape.model}), specular evidence on "
+                             f"{100 * float(sc.shape.evidence[sc.shape.mask].mean()):.0f} % of the pixels"
+                             + (f"; {lobe}" if lobe else ""))
 
     def closeEvent(self, event):  # noqa: N802 (Qt API)
         for ev in (self.viewer.layers.events.inserted, self.viewer.layers.events.removed):

@@ -16,7 +16,8 @@ from qtpy.QtWidgets import QFileDialog, QVBoxLayout, QWidget
 
 from ..acquisition import CHANNELS, DERIVED_GREY
 from .._napari.layers import ACQUISITION_KEY, GROUP_KEY, KIND_KEY, auto_z_exaggeration
-from ..reconstruction.pipeline import INTEGRATOR_CHOICES, summary_text
+from ..errors import SkinpsError
+from ..reconstruction.pipeline import INTEGRATOR_CHOICES, ReconstructionSettings, summary_text
 from ._jobs import Cancelled, cancellable, load_job, reconstruct_job
 from ._coords import pixel_size_of
 from ._layer_update import OWNER_KEY, add_or_update_layers
@@ -54,10 +55,11 @@ class ReconstructionWidget(WorkerDockMixin, QWidget):
         self.channel_boxes = {ch: CheckBox(text=ch, value=False, enabled=False)
                               for ch in (*CHANNELS, DERIVED_GREY)}
         # "auto" (masked lsq on a partial mask, else dct) + the registry: methods added there appear here
-        self.integrator = ComboBox(label="integrator", choices=INTEGRATOR_CHOICES, value="auto",
+        self.integrator = ComboBox(label="integrator", choices=INTEGRATOR_CHOICES,
+                                   value=ReconstructionSettings.integrator,
                                    tooltip="auto: masked least squares (lsq) when the mask leaves pixels out, "
                                            "else dct; fft: Frankot–Chellappa; dct: Poisson (Neumann)")
-        self.robust = CheckBox(text="robust estimator (shadows, highlights)", value=False)
+        self.robust = CheckBox(text="robust estimator (shadows, highlights)", value=ReconstructionSettings.robust)
         self.run_button = PushButton(text="Run")
         self.cancel_button = PushButton(text="Cancel", enabled=False,
                                         tooltip="stop after the step that is running (nothing is added)")
@@ -164,11 +166,16 @@ class ReconstructionWidget(WorkerDockMixin, QWidget):
         if acq is None or not channels:
             self._show_error("choose an acquisition and tick at least one channel")
             return
+        try:
+            settings = ReconstructionSettings(channels=tuple(channels), integrator=self.integrator.value,
+                                              robust=self.robust.value)
+        except SkinpsError as exc:
+            self._show_error(str(exc))
+            return
         self.results.value = ""
         self._cancel.clear()
         self._running_label = next((label for label, a in self._acquisition_choices() if a is acq), None)
-        worker = create_worker(reconstruct_job, acq, channels=channels, integrator=self.integrator.value,
-                               robust=self.robust.value, progress=cancellable(self._report, self._cancel),
+        worker = create_worker(reconstruct_job, acq, settings, progress=cancellable(self._report, self._cancel),
                                _ignore_errors=True)
         self._start(worker, self._on_reconstructed, "starting…", busy=False)
 

@@ -1,7 +1,8 @@
 """The "Validation" dock: load a reference height map, register it onto our heights, show the overlay and table.
 
 A thin view over :func:`napari_skinps.validation.reference_io.read_reference` and
-:func:`napari_skinps.validation.reference.validate_against_reference` (run in a napari thread worker). After
+:func:`napari_skinps.validation.workflow.run_validation` (run in a napari thread worker; the CLI's
+``skinps validate`` runs the same, with the same :class:`~napari_skinps.validation.workflow.ValidationSettings`). After
 registration the reference layer gets the transform (``Registration.napari_transform``: scale, rotate,
 translate) that lays it over our height layers, and the height-error map of the registered channel is added
 with the same transform. Markers: Points layers ``"reference markers"`` and ``"our markers"`` (≥ 3 points
@@ -14,7 +15,9 @@ import numpy as np
 from magicgui.widgets import CheckBox, ComboBox, Container, FloatSpinBox, Label, ProgressBar, PushButton
 from qtpy.QtWidgets import QFileDialog, QTableWidget, QTableWidgetItem, QVBoxLayout, QWidget
 
+from ..errors import UsageError
 from .._napari.layers import CHANNEL_KEY, GROUP_KEY, KIND_KEY
+from ..validation.workflow import COARSE_CHOICES, ICP_CHOICES, ValidationSettings
 from ._coords import pixel_size_of
 from ._worker import WorkerDockMixin, disconnect_quietly
 
@@ -41,12 +44,16 @@ class ValidationWidget(WorkerDockMixin, QWidget):
                                tooltip="our height layer used for the registration (all height layers of the "
                                        "same reconstruction are compared)")
         self.open_button = PushButton(text="Open reference…")
-        self.pixel_size = FloatSpinBox(label="reference px (mm)", value=0.0, min=0.0, max=10.0, step=0.001,
+        defaults = ValidationSettings()
+        self.pixel_size = FloatSpinBox(label="reference px (mm)", value=defaults.reference_pixel_size_mm or 0.0,
+                                       min=0.0, max=10.0, step=0.001,
                                        tooltip="0: from the file; else overrides it (needed for .npy)")
-        self.coarse = ComboBox(label="coarse", choices=["auto", "logpolar", "sweep"], value="auto",
+        self.pixel_size.native.setDecimals(4)
+        self.coarse = ComboBox(label="coarse", choices=list(COARSE_CHOICES), value=defaults.coarse,
                                tooltip="auto: log-polar estimate, then every angle if no clear match")
-        self.icp = ComboBox(label="ICP", choices=["point_to_plane", "point_to_point"], value="point_to_plane")
-        self.with_scale = CheckBox(text="estimate lateral scale", value=True)
+        self.icp = ComboBox(label="ICP", choices=list(ICP_CHOICES), value=defaults.icp,
+                            tooltip="point_to_point is rigid (no lateral scale)")
+        self.with_scale = CheckBox(text="estimate lateral scale", value=defaults.with_scale)
         self.use_markers = CheckBox(text=f"use markers ('{REF_MARKERS}', '{OUR_MARKERS}')", value=False)
         self.markers_button = PushButton(text="Add marker layers")
         self.run_button = PushButton(text="Register and compare")
@@ -89,6 +96,11 @@ class ValidationWidget(WorkerDockMixin, QWidget):
         self.open_button.enabled = idle
         self.run_button.enabled = idle and self.reference is not None and self.height.value is not None
 
+    def settings(self) -> ValidationSettings:
+        """The dock's registration settings (the pixel size 0 means: the reference file's)."""
+        return ValidationSettings(reference_pixel_size_mm=self.pixel_size.value or None, coarse=self.coarse.value,
+                                  icp=self.icp.value, with_scale=self.with_scale.value)
+
     # ----------------------------------------------------------------------------- reference
     def _open_file(self, *_):
         path, _ = QFileDialog.getOpenFileName(self, "Open reference height map", "", FILE_FILTER)
@@ -101,7 +113,7 @@ class ValidationWidget(WorkerDockMixin, QWidget):
 
         from ..validation.reference_io import read_reference
 
-        px = self.pixel_size.value or None
+        px = self.settings().reference_pixel_size_mm
         self._start(create_worker(read_reference, path, pixel_size_mm=px, _ignore_errors=True), self._on_loaded,
                     f"reading {path}…")
 
@@ -129,10 +141,13 @@ class ValidationWidget(WorkerDockMixin, QWidget):
     def _markers(self):
         """``(reference (N, 2), ours (N, 2))`` in each map's mm coordinates, from the marker layers."""
         if not all(n in self.viewer.layers for n in (REF_MARKERS, OUR_MARKERS)):
-            raise ValueError(f"markers: add Points layers '{REF_MARKERS}' and '{OUR_MARKERS}' (button above)")
+            raise UsageError(f"markers: add Points layers '{REF_MARKERS}' and '{OUR_MARKERS}' (button above)")
         ref_layer, ours = self.viewer.layers[REFERENCE_LAYER], self.height.value
         ref_w, our_w = (np.asarray(self.viewer.layers[n].data, dtype=np.float64) for n in (REF_MARKERS, OUR_MARKERS))
-        ref_px, our_px = self.reference[1], pixel_size_of(ours)
+        from ..validation.reference_io import reference_scale
+
+        ref_px = reference_scale(self.reference[1], self.settings().reference_pixel_size_mm)  # what the run uses
+        our_px = pixel_size_of(ours)
         to_data = lambda layer, w: np.array([layer.world_to_data(p) for p in w]).reshape(-1, 2)  # noqa: E731
         return to_data(ref_layer, ref_w) * ref_px, to_data(ours, our_w) * our_px
 
@@ -158,7 +173,7 @@ class ValidationWidget(WorkerDockMixin, QWidget):
         """Register the reference onto the chosen height and compare every channel (worker thread)."""
         from napari.qt.threading import create_worker
 
-        from ..validation.reference import validate_against_reference
+        from ..validation.workflow import run_validation
 
         chosen = self.height.value
         if self.reference is None or chosen is None:
@@ -167,9 +182,10 @@ class ValidationWidget(WorkerDockMixin, QWidget):
         try:
             px = pixel_size_of(chosen)  # ValueError if non-square or scale ≠ metadata
             if px is None:
-                raise ValueError(f"layer {chosen.name!r} has no pixel size (scale 1 and no "
+                raise UsageError(f"layer {chosen.name!r} has no pixel size (scale 1 and no "
                                  f"metadata['pixel_size_mm']); validation works in mm")
             markers = self._markers() if self.use_markers.value else None
+            settings = self.settings()
         except ValueError as exc:
             self.error.value = str(exc)
             return
@@ -178,17 +194,15 @@ class ValidationWidget(WorkerDockMixin, QWidget):
         key = next((m, c) for m, chans in heights.items() for c in chans
                    if (m == "ps" and c == channel) or (m != "ps" and channel == "corrected"))
         self._registered_on = key
-        worker = create_worker(validate_against_reference, heights, self.reference[0], pixel_size_mm=px,
-                               reference_pixel_size_mm=self.reference[1], register_on=key,
-                               coarse=self.coarse.value, icp=self.icp.value, markers=markers,
-                               with_scale=self.with_scale.value and self.icp.value == "point_to_plane",
-                               subject_id=str(chosen.metadata.get(GROUP_KEY) or ""), _ignore_errors=True)
+        worker = create_worker(run_validation, heights, self.reference, pixel_size_mm=px, settings=settings,
+                               markers=markers, register_on=key, subject_id=str(chosen.metadata.get(GROUP_KEY) or ""),
+                               _ignore_errors=True)
         self._start(worker, self._on_validated, "registering…")
 
     def _on_validated(self, result):
         self.result = result
         reg = result.registration
-        transform = reg.napari_transform(self.reference[1])
+        transform = reg.napari_transform(result.reference_pixel_size_mm)
         layer = self.viewer.layers[REFERENCE_LAYER]
         layer.scale, layer.rotate, layer.translate = transform["scale"], transform["rotate"], transform["translate"]
         err = result.comparisons[self._registered_on].height_error_mm

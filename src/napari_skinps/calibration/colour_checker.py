@@ -45,7 +45,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .lights import CalibrationError
+from .errors import CalibrationError
 
 __all__ = [
     "CHART_EDITION",

@@ -87,7 +87,7 @@ def delta_e_2000(rgb_a, rgb_b) -> np.ndarray:
     colour = _colour()
     a, b = np.asarray(rgb_a, dtype=np.float64), np.asarray(rgb_b, dtype=np.float64)
     if a.shape[-1:] != (3,) or b.shape[-1:] != (3,):
-        raise ValueError(f"rgb_a and rgb_b must be (..., 3), got shapes {a.shape} and {b.shape}")
+        raise ChartError(f"rgb_a and rgb_b must be (..., 3), got shapes {a.shape} and {b.shape}")
     d65 = colour.CCS_ILLUMINANTS["CIE 1931 2 Degree Standard Observer"]["D65"]
     lab = [colour.XYZ_to_Lab(colour.RGB_to_XYZ(x, "sRGB", apply_cctf_decoding=False), d65) for x in (a, b)]
     return np.asarray(colour.delta_E(lab[0], lab[1], method="CIE 2000"), dtype=np.float64)

@@ -35,7 +35,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .lights import CalibrationError
+from .errors import CalibrationError
 
 __all__ = [
     "MAX_CROSSTALK_CONDITION",

@@ -56,7 +56,7 @@ import numpy as np
 from ..acquisition import Acquisition
 from .exposure import Crosstalk, ExposureBalance, unmix
 from .flatfield import FlatField, correct_flat_field
-from .lights import CalibrationError
+from .errors import CalibrationError
 from .scale import PixelScale
 from .colour_correction import ColourCorrection, apply_colour_correction
 
@@ -142,11 +142,14 @@ class Calibration:
         """A copy of this (e.g. the file on disk) with every step ``other`` computed replacing ours.
 
         Steps ``other`` has not computed (``None``) are kept; ``sources`` are merged (other's win), the date is
-        other's when it has one, the device ``device`` if given, else other's, else ours.
+        other's when it has one, the device ``device`` if given, else other's, else ours. New light directions
+        bring their intensities, even none: ours were fitted with our directions.
         """
         keep = ("device", "date", "sources", "version")
         parts = {f.name: getattr(other, f.name) for f in dataclasses.fields(Calibration)
                  if f.name not in keep and getattr(other, f.name) is not None}
+        if other.light_dirs is not None:
+            parts["light_intensities"] = other.light_intensities
         return dataclasses.replace(self, **parts, sources={**self.sources, **other.sources},
                                    date=other.date or self.date, device=device or other.device or self.device)
 

@@ -33,7 +33,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy import ndimage
 
-from .lights import CalibrationError
+from .errors import CalibrationError
 
 __all__ = ["FLATFIELD_METHODS", "FlatField", "FlatFieldError", "correct_flat_field", "flat_field"]
 

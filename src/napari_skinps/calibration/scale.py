@@ -23,7 +23,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .lights import CalibrationError
+from .errors import CalibrationError
 
 __all__ = ["PixelScale", "pixel_size_from_checkerboard", "pixel_size_from_ruler"]
 

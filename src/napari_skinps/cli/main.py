@@ -12,6 +12,12 @@ skinps render -o FILE [...]               render a synthetic skin acquisition wi
 Further commands (``measure``, ``capture``, ...) live one per module in ``napari_skinps.cli.commands``: each module
 defines ``add_parser(subparsers)`` and ``run(args) -> int`` and is found automatically.
 
+Shared option helpers (for every command, so options are spelled alike)
+-----------------------------------------------------------------------
+quiet_parent()          parent parser with ``-q/--quiet``: ``subparsers.add_parser(name, parents=[quiet_parent()])``
+Progress(quiet)         progress lines on stderr, ``[ 42%] message  (1.23 s)``; silent with ``--quiet``
+add_mm_option(p, flag)  a length option in mm (``--pixel-size-mm``), optionally with a hidden old spelling
+
 Exit codes: 0 success, 1 bad input or failed step (one-line message on stderr naming the file and the problem),
 2 wrong usage.
 """
@@ -24,20 +30,49 @@ import time
 from pathlib import Path
 
 from .. import __version__
-
 from ..acquisition import CHANNELS, DERIVED_GREY
+from ..errors import SkinpsError, UsageError
+
+__all__ = ["CHANNEL_CHOICES", "Progress", "add_mm_option", "main", "quiet_parent"]
 
 CHANNEL_CHOICES = (*CHANNELS, DERIVED_GREY, "all")
 
 
 def _integrators():
-    from ..reconstruction.pipeline import INTEGRATOR_CHOICES  # the registry's methods + "auto": the dock offers the same
+    from ..reconstruction.pipeline import INTEGRATOR_CHOICES  # the registry's methods + "auto", as in the dock
 
     return INTEGRATOR_CHOICES
 
 
-class _Progress:
-    """Progress lines on stderr: ``[ 42%] red: integration (dct)``."""
+def _recon_defaults():
+    from ..reconstruction.pipeline import ReconstructionSettings  # the dock's defaults too
+
+    return ReconstructionSettings()
+
+
+def quiet_parent() -> argparse.ArgumentParser:
+    """A parent parser holding ``-q/--quiet`` ("no progress lines"), for every command that prints progress."""
+    parent = argparse.ArgumentParser(add_help=False)
+    parent.add_argument("-q", "--quiet", action="store_true", help="no progress lines")
+    return parent
+
+
+def add_mm_option(p: argparse.ArgumentParser, flag: str, *, old: tuple[str, ...] = (), help: str | None = None,
+                  **kwargs) -> None:
+    """Add the float option ``flag`` (a length in mm, e.g. ``--pixel-size-mm``); ``old`` spellings are accepted
+    too but not shown in ``--help`` (so scripts written with them keep working)."""
+    kwargs.setdefault("metavar", "MM")
+    p.add_argument(flag, type=float, help=help, **kwargs)
+    dest = flag.lstrip("-").replace("-", "_")
+    for alias in old:
+        p.add_argument(alias, type=float, dest=dest, help=argparse.SUPPRESS)
+
+
+class Progress:
+    """Progress lines on stderr: ``[ 42%] red: integration (dct)  (1.23 s)``; nothing when ``quiet``.
+
+    Call it as ``progress(message, fraction)`` (the library's progress callback signature).
+    """
 
     def __init__(self, quiet: bool):
         self.quiet = quiet
@@ -55,21 +90,23 @@ def _parser() -> argparse.ArgumentParser:
     ap.add_argument("--debug", action="store_true", help="show the full traceback of an error")
     sub = ap.add_subparsers(dest="command", required=True, metavar="COMMAND")
 
-    def recon_options(p):
+    defaults = _recon_defaults()
+
+    def recon_options(p):  # demo and reconstruct (with -q from quiet_parent)
         p.add_argument("--channel", choices=CHANNEL_CHOICES, default=None, action="append", dest="channels",
                        help="channel to reconstruct (repeatable; default: all stored channels)")
-        p.add_argument("--integrator", choices=_integrators(), default="auto",
+        p.add_argument("--integrator", choices=_integrators(), default=defaults.integrator,
                        help="normal integration: fft (Frankot–Chellappa), dct (Poisson, Neumann), lsq (masked "
                             "least squares); auto (default): lsq when a mask leaves pixels out, else dct")
         p.add_argument("--robust", action="store_true", help="robust PS estimator (many lights, highlights)")
         p.add_argument("--dark-fraction", type=float, default=None, metavar="F",
-                       help="shadow threshold as a fraction of each pixel's brightest light (default 0.05; "
-                            "0 keeps every positive value)")
+                       help=f"shadow threshold as a fraction of each pixel's brightest light (default "
+                            f"{defaults.dark_fraction:g}; 0 keeps every positive value)")
         p.add_argument("--overwrite", action="store_true", help="replace an existing output folder")
         p.add_argument("--no-figures", action="store_true", help="skip the PNG figures")
-        p.add_argument("-q", "--quiet", action="store_true", help="no progress lines")
 
-    p = sub.add_parser("demo", help="reconstruct the bundled synthetic skin sample")
+    quiet = [quiet_parent()]
+    p = sub.add_parser("demo", help="reconstruct the bundled synthetic skin sample", parents=quiet)
     p.add_argument("-o", "--output", type=Path, default=Path("skinps-demo"), help="output folder (default ./skinps-demo)")
     recon_options(p)
 
@@ -77,36 +114,37 @@ def _parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("view", help="open napari with an acquisition and the Reconstruction dock, and run it")
     p.add_argument("path", type=Path, nargs="?", help="acquisition (default: the bundled sample)")
-    p.add_argument("--integrator", choices=_integrators(), default="auto")
+    p.add_argument("--integrator", choices=_integrators(), default=defaults.integrator)
     p.add_argument("--robust", action="store_true")
     p.add_argument("--no-run", action="store_true", help="only open; press Run in the dock yourself")
     p.add_argument("--3d", dest="open_3d", action="store_true", help="also open the PyVista 3D window")
     p.add_argument("--lights", type=Path, help="lights file for an image folder")
-    p.add_argument("--pixel-size-mm", type=float)
+    add_mm_option(p, "--pixel-size-mm", help="override / set the pixel size (mm)")
 
-    p = sub.add_parser("reconstruct", help="reconstruct an acquisition per colour channel")
+    p = sub.add_parser("reconstruct", help="reconstruct an acquisition per colour channel", parents=quiet)
     p.add_argument("path", type=Path, help=".skinps.tif file, DiLiGenT folder, UW list .txt, or image folder")
     p.add_argument("-o", "--output", type=Path, required=True, help="output folder")
     p.add_argument("--lights", type=Path, help="lights file for an image folder")
-    p.add_argument("--pixel-size-mm", type=float, help="override / set the pixel size (mm)")
+    add_mm_option(p, "--pixel-size-mm", help="override / set the pixel size (mm)")
     recon_options(p)
 
     p = sub.add_parser("info", help="describe an acquisition")
     p.add_argument("path", type=Path)
 
-    p = sub.add_parser("convert", help="import an acquisition into the .skinps.tif format")
+    p = sub.add_parser("convert", help="import an acquisition into the .skinps.tif format", parents=quiet)
     p.add_argument("path", type=Path)
     p.add_argument("-o", "--output", type=Path, required=True)
     p.add_argument("--lights", type=Path, help="lights file for an image folder")
-    p.add_argument("--pixel-size-mm", type=float)
-    p.add_argument("--subject-id", default=None, help="pseudonymous subject ID (never a name)")
+    add_mm_option(p, "--pixel-size-mm", help="override / set the pixel size (mm)")
+    p.add_argument("--subject-id", default=None, help="pseudonymous subject ID such as S017 (never a name); "
+                                                      "replaces the stored one")
     p.add_argument("--body-site", default=None)
     p.add_argument("--overwrite", action="store_true")
 
-    p = sub.add_parser("render", help="render a synthetic skin acquisition with ground truth")
+    p = sub.add_parser("render", help="render a synthetic skin acquisition with ground truth", parents=quiet)
     p.add_argument("-o", "--output", type=Path, required=True)
     p.add_argument("--size", type=int, default=1000, help="image side in pixels (default 1000)")
-    p.add_argument("--field-mm", type=float, default=65.0, help="field of view side in mm (default 65)")
+    add_mm_option(p, "--field-mm", default=65.0, help="field of view side in mm (default 65)")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--bit-depth", type=int, choices=(8, 16), default=8)
     for eff in ("shadows", "interreflection", "subsurface", "specular", "noise"):
@@ -142,7 +180,7 @@ def _load(path: Path, args):
     kwargs = {}
     if getattr(args, "lights", None) is not None:
         if detect_format(path) not in ("folder", "uw_psm"):
-            raise ValueError(f"--lights applies to image folders and UW list files, not {path}")
+            raise UsageError(f"--lights applies to image folders and UW list files, not {path}")
         kwargs["lights_file"] = args.lights
     acq = load_acquisition(path, **kwargs)
     if getattr(args, "pixel_size_mm", None) is not None:
@@ -152,12 +190,13 @@ def _load(path: Path, args):
 
 def _run_reconstruction(acq, args, source: str, inputs=()) -> int:
     from ..io.figures import write_figures
-    from ..reconstruction.pipeline import DEFAULT_DARK_FRACTION, reconstruct, summary_text, write_reconstruction
+    from ..reconstruction.pipeline import ReconstructionSettings, reconstruct, summary_text, write_reconstruction
 
-    progress = _Progress(args.quiet)
-    dark = DEFAULT_DARK_FRACTION if args.dark_fraction is None else args.dark_fraction
-    rec = reconstruct(acq, channels=_channels(args), integrator=args.integrator, robust=args.robust,
-                      dark_fraction=dark, progress=progress)
+    progress = Progress(args.quiet)
+    dark = {} if args.dark_fraction is None else {"dark_fraction": args.dark_fraction}
+    settings = ReconstructionSettings(channels=_channels(args), integrator=args.integrator, robust=args.robust,
+                                      **dark)
+    rec = reconstruct(acq, settings, progress=progress)
     progress("writing outputs", 1.0)
     out = write_reconstruction(rec, args.output, overwrite=args.overwrite, source=source, inputs=inputs,
                                figures=None if args.no_figures else write_figures)
@@ -179,14 +218,21 @@ def _info(args) -> int:
 
 
 def _convert(args) -> int:
+    import dataclasses
+
+    from ..acquisition import AcquisitionError, AcquisitionMetadata
     from ..io.native import write_acquisition
 
-    acq = _load(args.path, args)
+    progress = Progress(args.quiet)
     changes = {k: v for k, v in (("subject_id", args.subject_id), ("body_site", args.body_site)) if v is not None}
-    if changes:
-        import dataclasses
-
+    AcquisitionMetadata(**changes)  # a name as --subject-id is refused before anything is read
+    progress(f"reading {args.path}", 0.0)
+    acq = _load(args.path, args)
+    try:  # replace() checks the metadata again: an old file's subject ID that breaks the rule is not copied
         acq = acq.replace(metadata=dataclasses.replace(acq.metadata, **changes))
+    except AcquisitionError as exc:
+        raise UsageError(f"{exc}; pass --subject-id CODE to replace it") from None
+    progress(f"writing {args.output}", 0.5)
     out = write_acquisition(acq, args.output, overwrite=args.overwrite)
     print(f"wrote {out.resolve()}")
     return 0
@@ -197,14 +243,18 @@ def _render(args) -> int:
     from ..synthetic.rendering import SkinSampleSettings, render_skin_sample
 
     if args.size < 16:
-        raise ValueError(f"--size {args.size} is too small (need ≥ 16 px)")
+        raise UsageError(f"--size {args.size} is too small (need ≥ 16 px)")
     if args.field_mm <= 0:
-        raise ValueError(f"--field-mm {args.field_mm} must be > 0")
+        raise UsageError(f"--field-mm {args.field_mm} must be > 0")
     settings = SkinSampleSettings(
         shape=(args.size, args.size), pixel_size_mm=args.field_mm / args.size, seed=args.seed,
         bit_depth=args.bit_depth, **{eff: not getattr(args, f"no_{eff}") for eff in
                                      ("shadows", "interreflection", "subsurface", "specular", "noise")})
-    out = write_acquisition(render_skin_sample(settings), args.output, overwrite=args.overwrite)
+    progress = Progress(args.quiet)
+    progress(f"rendering {args.size}×{args.size} px, seed {args.seed}", 0.0)
+    acq = render_skin_sample(settings)
+    progress(f"writing {args.output}", 0.9)
+    out = write_acquisition(acq, args.output, overwrite=args.overwrite)
     print(f"wrote {out.resolve()}")
     return 0
 
@@ -237,7 +287,7 @@ def main(argv: list[str] | None = None) -> int:
 
             return _view(_load(args.path, args) if args.path else load_sample(), args)
         if args.command == "reconstruct":
-            _Progress(args.quiet)(f"reading {args.path}", 0.0)
+            Progress(args.quiet)(f"reading {args.path}", 0.0)
             return _run_reconstruction(_load(args.path, args), args, source=args.path.name, inputs=(args.path,))
         builtin = {"info": _info, "convert": _convert, "render": _render}
         if args.command in builtin:
@@ -250,7 +300,7 @@ def main(argv: list[str] | None = None) -> int:
         if args.debug:
             raise
         msg = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
-        if not isinstance(exc, (ValueError, OSError, KeyError)):
+        if not isinstance(exc, (SkinpsError, ValueError, OSError, KeyError)):
             msg = f"{type(exc).__name__}: {msg}"
         path = getattr(args, "path", None)
         if path is not None and str(path) not in msg and path.name not in msg:

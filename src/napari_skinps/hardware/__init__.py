@@ -2,16 +2,21 @@
 
 Public objects
 --------------
-LedController, find_controllers      driver (:mod:`.led_controller`)
-ControllerError, ControllerTimeout, ProtocolError, DeviceError, ConnectionLost   its errors (:mod:`.errors`)
+LedController, find_controllers      driver (:mod:`.led_controller`; its transactions and reconnection:
+                                     :mod:`.led_link`)
+ControllerError, ControllerTimeout, ProtocolError, DeviceError, ConnectionLost, ControllerArgumentError
+                                     its errors (:mod:`.errors`)
 ControllerInfo, ControllerStatus, TriggerResult   its records (:mod:`.records`)
 DeviceSimulator, TriggerRecord       the firmware's behaviour in Python (:mod:`.simulator`)
 SimulatorServer, FAULTS              serve a simulator on a socket or pty, with fault injection (:mod:`.sim_server`)
 ErrorCode, COLOURS, DIE_WAVELENGTH_NM, N_LEDS   protocol constants (:mod:`.protocol`, ``docs/protocol.md``)
 capture, read_capture                the capture sequence, and reading its files (:mod:`.sequence`)
-CapturePlan, CaptureFrame, CaptureResult, CaptureError, CaptureAborted, IncompleteCaptureError
-                                     its records and errors (:mod:`.capture_records`)
+CapturePlan, CaptureFrame, CaptureResult, CaptureError, CaptureAborted, CaptureSetupError,
+IncompleteCaptureError, capture_metadata   its records, errors and metadata (:mod:`.capture_records`)
 Rig, open_rig                        controller + camera + calibration as the CLI and the dock open them (:mod:`.rig`)
+
+Cameras: :mod:`.camera` (interface re-exported from :mod:`.camera_base`, the backend registry), backends
+:mod:`.camera_opencv`, :mod:`.camera_replay`, :mod:`.camera_sim`.
 
 Thesis §4.5.1: four LedEngin LZC-A0MD40 RGBW emitters (red 625 nm, green 523 nm, blue 462 nm, white) whose dies a
 microcontroller switches one by one while it sets the camera's integration time per colour.
@@ -23,8 +28,11 @@ from .capture_records import (
     CaptureFrame,
     CapturePlan,
     CaptureResult,
+    CaptureSetupError,
     IncompleteCaptureError,
+    capture_metadata,
 )
+from .errors import ControllerArgumentError
 from .led_controller import (
     ConnectionLost,
     ControllerError,
@@ -53,7 +61,9 @@ __all__ = [
     "CaptureFrame",
     "CapturePlan",
     "CaptureResult",
+    "CaptureSetupError",
     "ConnectionLost",
+    "ControllerArgumentError",
     "ControllerError",
     "ControllerInfo",
     "ControllerStatus",
@@ -69,6 +79,7 @@ __all__ = [
     "TriggerRecord",
     "TriggerResult",
     "capture",
+    "capture_metadata",
     "find_controllers",
     "open_rig",
     "read_capture",

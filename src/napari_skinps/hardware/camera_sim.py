@@ -30,7 +30,8 @@ import numpy as np
 
 from ..acquisition import CHANNELS, POLARISER_STATES, GroundTruth
 from ..synthetic.rendering import RENDERER, NoiseParams, SkinSampleSettings, light_ring, render_height_field, skin_surface_for
-from .camera import DEFAULT_EXPOSURE_US, Camera, CameraError, CameraInfo, CameraTimeout, _dtype_for
+from .camera_base import (DEFAULT_EXPOSURE_US, Camera, CameraError, CameraInfo, CameraSettingError, CameraTimeout,
+                          _dtype_for)
 from .simulator import DeviceSimulator, TriggerRecord
 
 __all__ = ["DEFAULT_SIM_SETTINGS", "SimulatedCamera"]
@@ -52,7 +53,7 @@ def _render_radiance(settings: SkinSampleSettings, light_dirs: np.ndarray,
     ``"none"``: no polarisers (the plain renderer).
     """
     if polariser not in POLARISER_STATES:
-        raise ValueError(f"polariser must be one of {', '.join(POLARISER_STATES)}; got {polariser!r}")
+        raise CameraSettingError(f"polariser must be one of {', '.join(POLARISER_STATES)}; got {polariser!r}")
     key = repr((settings, light_dirs.round(12).tolist(), polariser))
     with _CACHE_LOCK:
         if key in _CACHE:
@@ -128,33 +129,34 @@ class SimulatedCamera(Camera):
         s = self.settings
         self.device: DeviceSimulator | None = getattr(device, "device", device)
         if self.device is not None and not hasattr(self.device, "on_trigger"):
-            raise ValueError(f"device must be a DeviceSimulator or a SimulatorServer; got {type(device).__name__}")
+            raise CameraSettingError(f"device must be a DeviceSimulator or a SimulatorServer; "
+                                     f"got {type(device).__name__}")
         mode = trigger_mode or ("hardware" if self.device is not None else "free")
         if mode not in ("hardware", "free") or (mode == "hardware" and self.device is None):
-            raise ValueError(f"trigger_mode must be 'hardware' (needs a device) or 'free'; got {trigger_mode!r} "
-                             f"with device={device!r}")
+            raise CameraSettingError(f"trigger_mode must be 'hardware' (needs a device) or 'free'; "
+                                     f"got {trigger_mode!r} with device={device!r}")
         self.trigger_mode = mode
         bits = bit_depth if bit_depth is not None else (s.bit_depth if s.bit_depth is not None else 12)
         if isinstance(bits, bool) or not isinstance(bits, (int, np.integer)) or not 1 <= bits <= 16:
-            raise ValueError(f"bit_depth must be an integer in 1 … 16; got {bits!r}")
+            raise CameraSettingError(f"bit_depth must be an integer in 1 … 16; got {bits!r}")
         self.bit_depth = int(bits)
         if not np.isfinite(full_scale_exposure_us) or full_scale_exposure_us <= 0:
-            raise ValueError(f"full_scale_exposure_us must be > 0; got {full_scale_exposure_us!r}")
+            raise CameraSettingError(f"full_scale_exposure_us must be > 0; got {full_scale_exposure_us!r}")
         self.full_scale_exposure_us = float(full_scale_exposure_us)
         if noise is True:
             noise = s.noise if isinstance(s.noise, NoiseParams) else NoiseParams()
         if noise is not False and not isinstance(noise, NoiseParams):
-            raise TypeError(f"noise must be a bool or NoiseParams; got {type(noise).__name__}")
+            raise CameraSettingError(f"noise must be a bool or NoiseParams; got {type(noise).__name__}")
         self.noise: NoiseParams | None = noise or None
         dirs = light_ring(s.n_lights, s.slant_deg, s.azimuth0_deg) if light_dirs is None else light_dirs
         dirs = np.atleast_2d(np.asarray(dirs, dtype=np.float64))
         if dirs.ndim != 2 or dirs.shape[1] != 3 or np.any(np.linalg.norm(dirs, axis=1) < 1e-12):
-            raise ValueError(f"light_dirs must be (K, 3) non-zero vectors; got shape {dirs.shape}")
+            raise CameraSettingError(f"light_dirs must be (K, 3) non-zero vectors; got shape {dirs.shape}")
         self.light_dirs = dirs / np.linalg.norm(dirs, axis=1, keepdims=True)
         k = len(self.light_dirs)
         li = np.ones(k) if light_intensities is None else np.asarray(light_intensities, dtype=np.float64)
         if li.shape != (k,) or not np.all(np.isfinite(li)) or np.any(li < 0):
-            raise ValueError(f"light_intensities must be ({k},) finite values >= 0; got {light_intensities!r}")
+            raise CameraSettingError(f"light_intensities must be ({k},) finite values >= 0; got {light_intensities!r}")
         self.light_intensities = li.astype(np.float32)
         self.seed, self.timeout_s = int(seed), float(timeout_s)
         #: Dies lit when there is no device (``{(index, colour)}``), e.g. ``cam.lit = {(0, "red")}``.
@@ -190,7 +192,7 @@ class SimulatedCamera(Camera):
         """Turn the (simulated) analyser by hand; later frames show what that state passes. With a motorised
         analyser on the device this turns the device's analyser (``"none"``: the polarisers taken off)."""
         if state not in POLARISER_STATES:
-            raise ValueError(f"polariser state must be one of {', '.join(POLARISER_STATES)}; got {state!r}")
+            raise CameraSettingError(f"polariser state must be one of {', '.join(POLARISER_STATES)}; got {state!r}")
         if self._motorised:
             self.device.turn_analyser_by_hand(state)
         self._polariser = state

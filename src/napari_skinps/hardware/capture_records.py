@@ -8,6 +8,8 @@ CaptureFrame           one frame taken: LED, colour, exposure, trigger count, ti
 CaptureResult          the acquisition, where it was saved, whether it is complete, frames, timing, warnings
 CaptureError           a capture failed; ``incomplete_path`` says where the frames taken were kept (or None)
 CaptureAborted         the user aborted (a :class:`CaptureError`)
+CaptureSetupError      the capture cannot start: a bad plan, camera spec, calibration or option (also a ``ValueError``)
+capture_metadata       the metadata of a new capture: a subject ID is required and must be pseudonymous
 IncompleteCaptureError a file holds an incomplete capture and was not asked for as such (a ``ValueError``)
 DEFAULT_EXPOSURES_US   exposure per colour when neither the user nor a calibration gives one, µs
 
@@ -28,7 +30,14 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import SkinpsError
-from ..acquisition import CHANNELS, POLARISER_STATES, Acquisition, AcquisitionError
+from ..acquisition import (
+    CHANNELS,
+    POLARISER_STATES,
+    SUBJECT_ID_RULE,
+    Acquisition,
+    AcquisitionError,
+    AcquisitionMetadata,
+)
 from .protocol import N_LEDS, check_colour, check_exposure_us
 
 __all__ = [
@@ -38,7 +47,9 @@ __all__ = [
     "CaptureFrame",
     "CapturePlan",
     "CaptureResult",
+    "CaptureSetupError",
     "IncompleteCaptureError",
+    "capture_metadata",
 ]
 
 #: Exposure per colour, µs: red and green longer than blue as on the thesis rig (§4.5.2) would be for its
@@ -61,8 +72,30 @@ class CaptureAborted(CaptureError):
     any failure."""
 
 
+class CaptureSetupError(CaptureError, ValueError):
+    """The capture cannot start (a bad plan, camera spec, calibration or option); no frame was taken."""
+
+
 class IncompleteCaptureError(AcquisitionError):
     """The file is an incomplete capture; read it with ``allow_incomplete=True`` to inspect what was taken."""
+
+
+def capture_metadata(subject_id: str, *, body_site: str = "", notes: str = "") -> AcquisitionMetadata:
+    """The metadata of a new capture (the CLI and the dock build it before the first frame).
+
+    A capture always belongs to a subject, so unlike imported data it needs a subject ID, and like every
+    :class:`~napari_skinps.acquisition.AcquisitionMetadata` that ID must follow
+    :data:`~napari_skinps.acquisition.SUBJECT_ID_RULE`.
+
+    Raises
+    ------
+    AcquisitionError
+        ``subject_id`` is empty or not a pseudonymous code.
+    """
+    subject_id = subject_id.strip() if isinstance(subject_id, str) else subject_id
+    if subject_id == "":
+        raise AcquisitionError(f"a capture needs a subject ID: {SUBJECT_ID_RULE}")
+    return AcquisitionMetadata(subject_id=subject_id, body_site=body_site.strip(), notes=notes)
 
 
 @dataclass(frozen=True)
@@ -107,27 +140,27 @@ class CapturePlan:
         colours = tuple(check_colour(c) for c in ((self.colours,) if isinstance(self.colours, str) else
                                                   self.colours))
         if not colours or len(set(colours)) != len(colours):
-            raise ValueError(f"colours must be distinct colour names; got {self.colours!r}")
+            raise CaptureSetupError(f"colours must be distinct colour names; got {self.colours!r}")
         colours = tuple(c for c in CHANNELS if c in colours)  # the acquisition's canonical channel order
         exposures = {check_colour(c): v for c, v in dict(self.exposures_us).items()}
         missing = [c for c in colours if c not in exposures]
         if missing:
-            raise ValueError(f"exposures_us has no exposure for {missing}; give one per colour in {colours}")
+            raise CaptureSetupError(f"exposures_us has no exposure for {missing}; give one per colour in {colours}")
         whole = lambda v: int(v) if isinstance(v, float) and v.is_integer() else v  # noqa: E731 (6000.0 → 6000)
         exposures = {c: check_exposure_us(whole(exposures[c])) for c in colours}
         lights = tuple(self.lights)
         if not lights or len(set(lights)) != len(lights) or any(
                 isinstance(i, bool) or not isinstance(i, (int, np.integer)) or i < 0 for i in lights):
-            raise ValueError(f"lights must be distinct LED indices >= 0; got {self.lights!r}")
+            raise CaptureSetupError(f"lights must be distinct LED indices >= 0; got {self.lights!r}")
         states = tuple(self.polariser_states)
         if not states or len(set(states)) != len(states) or any(s not in POLARISER_STATES for s in states):
-            raise ValueError(f"polariser_states must be distinct names from {POLARISER_STATES}; got {states!r}")
+            raise CaptureSetupError(f"polariser_states must be distinct names from {POLARISER_STATES}; got {states!r}")
         if isinstance(self.settle_us, bool) or not isinstance(self.settle_us, int) or self.settle_us < 0:
-            raise ValueError(f"settle_us must be an int >= 0 (µs); got {self.settle_us!r}")
+            raise CaptureSetupError(f"settle_us must be an int >= 0 (µs); got {self.settle_us!r}")
         for name in ("saturation_fraction", "max_saturated_fraction", "dark_fraction", "max_dark_fraction"):
             value = getattr(self, name)
             if not 0 <= float(value) <= 1:
-                raise ValueError(f"{name} must be in 0 … 1; got {value!r}")
+                raise CaptureSetupError(f"{name} must be in 0 … 1; got {value!r}")
         set_ = lambda name, value: object.__setattr__(self, name, value)  # noqa: E731 (frozen dataclass)
         set_("colours", colours)
         set_("exposures_us", exposures)

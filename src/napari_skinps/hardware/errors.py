@@ -7,16 +7,21 @@ ControllerTimeout  no (valid) reply in time after every retry (also a ``TimeoutE
 ProtocolError      replies arrive but make no sense (garbled, echoed, wrong command)
 DeviceError        the controller refused the command (``NAK``); ``code`` is an :class:`~.protocol.ErrorCode`
 ConnectionLost     the port went away and could not be reopened (also a ``ConnectionError``)
-
-Argument errors found before anything is sent (LED index, colour, exposure) are plain ``ValueError``.
+ControllerArgumentError   an argument found invalid before anything is sent (LED index, colour, exposure,
+                          analyser state; also a ``ValueError``): the protocol's checks, the driver, the simulator
 """
 
 from __future__ import annotations
 
-from ..errors import SkinpsError
-from .protocol import ErrorCode
+from typing import TYPE_CHECKING
 
-__all__ = ["ConnectionLost", "ControllerError", "ControllerTimeout", "DeviceError", "ProtocolError"]
+from ..errors import SkinpsError
+
+if TYPE_CHECKING:  # protocol.py imports this module (its checks raise ControllerArgumentError)
+    from .protocol import ErrorCode
+
+__all__ = ["ConnectionLost", "ControllerArgumentError", "ControllerError", "ControllerTimeout", "DeviceError",
+           "ProtocolError"]
 
 
 class ControllerError(SkinpsError):
@@ -29,6 +34,10 @@ class ControllerError(SkinpsError):
     def __init__(self, message: str, *, port: str | None = None, command: str | None = None):
         super().__init__(message)
         self.port, self.command = port, command
+
+
+class ControllerArgumentError(ControllerError, ValueError):
+    """An argument is invalid (LED index, colour, exposure, analyser state, a fault name); nothing was sent."""
 
 
 class ControllerTimeout(ControllerError, TimeoutError):

@@ -11,20 +11,26 @@ ControllerError, ControllerTimeout, ProtocolError, DeviceError, ConnectionLost  
 The protocol (``docs/protocol.md``) is stop-and-wait: one request, one reply carrying the request's sequence
 number. Lost or corrupted replies and ``NAK CHECKSUM/FRAME/BUSY`` are retried with the *same* sequence number,
 which the firmware recognises and answers from its cache without executing the command again, so retrying even
-``TRIGGER`` exposes once. A lost link is reopened, the controller identified again and the exposures and lit
-dies (and the analyser state) the host had commanded are restored before the interrupted command is resent.
+``TRIGGER`` exposes once (:mod:`.led_link`, the driver's base class). A lost link is reopened, the controller
+identified again and the exposures and lit dies (and the analyser state) the host had commanded are restored
+before the interrupted command is resent: what to restore is this module's part.
 """
 
 from __future__ import annotations
 
-import collections
-import threading
 import time
 
-import serial
 from serial.tools import list_ports
 
-from .errors import ConnectionLost, ControllerError, ControllerTimeout, DeviceError, ProtocolError
+from .errors import (
+    ConnectionLost,
+    ControllerArgumentError,
+    ControllerError,
+    ControllerTimeout,
+    DeviceError,
+    ProtocolError,
+)
+from .led_link import DEFAULT_BAUDRATE, HINT_TIMEOUT, ControllerLink, open_link
 from .protocol import (
     ANALYSER_LETTERS,
     ANALYSER_STATES,
@@ -34,19 +40,12 @@ from .protocol import (
     FIRMWARE_NAME,
     MAX_ANALYSER_SETTLE_S,
     MAX_EXPOSURE_US,
-    MAX_LINE_BYTES,
     PROTOCOL_VERSION,
-    RETRYABLE_CODES,
-    ErrorCode,
     Frame,
-    FrameError,
     check_analyser_state,
     check_colour,
     check_exposure_us,
     check_index,
-    decode_frame,
-    encode_frame,
-    next_seq,
     parse_fields,
     parse_leds,
 )
@@ -67,31 +66,12 @@ __all__ = [
     "find_controllers",
 ]
 
-DEFAULT_BAUDRATE = 115_200
 #: USB vendor IDs of boards that usually carry the firmware; auto-detection probes these ports first.
 KNOWN_USB_VIDS = {0x2341: "Arduino", 0x2A03: "Arduino", 0x1A86: "WCH CH340", 0x0403: "FTDI",
                   0x10C4: "Silicon Labs CP210x", 0x16C0: "Teensy", 0x2E8A: "Raspberry Pi", 0x239A: "Adafruit"}
-_POLL_S = 0.02
-try:  # pyserial's POSIX backend lets termios.error (not an OSError) through when a pty or USB port vanishes
-    import termios
-
-    _LINK_ERRORS: tuple[type[BaseException], ...] = (serial.SerialException, OSError, termios.error)
-except ImportError:  # Windows
-    _LINK_ERRORS = (serial.SerialException, OSError)
-_HINT_TIMEOUT = ("check that the controller is powered and plugged in, that the firmware is running and that "
-                 "the baud rate is {baud}")
 
 
-def _open_link(port: str, baudrate: int) -> serial.SerialBase:
-    try:
-        return serial.serial_for_url(port, baudrate=baudrate, timeout=_POLL_S, write_timeout=1.0)
-    except (serial.SerialException, OSError, ValueError) as exc:
-        raise ControllerError(f"cannot open port {port!r}: {exc}; check the device path or URL, that no other "
-                              "program holds the port and (Linux) that you are in the 'dialout' group",
-                              port=port) from exc
-
-
-class LedController:
+class LedController(ControllerLink):
     """A connected LED controller; create it with :meth:`open`, use it as a context manager.
 
     Parameters
@@ -109,27 +89,22 @@ class LedController:
     reconnect_timeout_s, open_timeout_s : float
         How long to try reopening the port, and to wait for the first ``ID`` reply (boards that reset on open
         need about 2 s), s.
+    busy_backoff_s : float
+        Wait before resending after ``NAK BUSY``, s.
     """
 
-    def __init__(self, link: serial.SerialBase, *, port: str, baudrate: int = DEFAULT_BAUDRATE,
+    def __init__(self, link, *, port: str, baudrate: int = DEFAULT_BAUDRATE,
                  timeout_s: float = 0.5, retries: int = 2, reconnects: int = 1, reconnect_timeout_s: float = 3.0,
                  open_timeout_s: float = 3.0, busy_backoff_s: float = 0.02):
-        self._link: serial.SerialBase | None = link
-        self.port, self.baudrate = port, baudrate
-        self.timeout_s, self.retries, self.reconnects = float(timeout_s), int(retries), int(reconnects)
-        self.reconnect_timeout_s, self.open_timeout_s = float(reconnect_timeout_s), float(open_timeout_s)
-        self.busy_backoff_s = float(busy_backoff_s)
+        super().__init__(link, port=port, baudrate=baudrate, timeout_s=timeout_s, retries=retries,
+                         reconnects=reconnects, reconnect_timeout_s=reconnect_timeout_s,
+                         open_timeout_s=open_timeout_s, busy_backoff_s=busy_backoff_s)
         self.info: ControllerInfo | None = None
-        self.events: collections.deque[Frame] = collections.deque(maxlen=100)
-        self.reconnect_count = 0
         self._exposures: dict[str, int] = {}  # commanded by the host (restored after a reconnection)
         self._device_exposures: dict[str, int] = {}  # last known on the device (for TRIGGER's timeout)
         self._leds: set[tuple[int, str]] = set()
         self._analyser: str | None = None  # commanded by the host (restored after a reconnection)
-        self._seq = 0
-        self._rx = b""
-        self._restore_pending = False
-        self._lock = threading.RLock()
+        self._restore_pending = False  # the device restarted (EVT BOOT): restore before the next command
 
     @classmethod
     def open(cls, port: str | None = None, **options) -> LedController:
@@ -139,7 +114,7 @@ class LedController:
         """
         if port is None:
             return _autodetect(**options)
-        controller = cls(_open_link(port, options.get("baudrate", DEFAULT_BAUDRATE)), port=port, **options)
+        controller = cls(open_link(port, options.get("baudrate", DEFAULT_BAUDRATE)), port=port, **options)
         try:
             controller._handshake()
         except BaseException:
@@ -170,7 +145,7 @@ class LedController:
 
         Raises
         ------
-        ValueError
+        ControllerArgumentError
             ``state`` is not ``"parallel"``/``"crossed"`` (nothing is sent).
         ControllerError
             The controller has no analyser (:attr:`has_analyser` False; nothing is sent).
@@ -222,7 +197,8 @@ class LedController:
         args: tuple = ()
         if index is not None:
             if colour is None:
-                raise ValueError("colour must be given with index (trigger(index, colour)); got colour=None")
+                raise ControllerArgumentError("colour must be given with index (trigger(index, colour)); "
+                                              "got colour=None")
             args = (check_index(index, n_leds=self.info.n_leds if self.info else 4), COLOURS[check_colour(colour)])
         elif colour is not None:
             args = (COLOURS[check_colour(colour)],)
@@ -271,21 +247,7 @@ class LedController:
         """Exposure times the host has set, colour → µs."""
         return dict(self._exposures)
 
-    # -- connection ----------------------------------------------------------------------------------------
-    def reconnect(self) -> None:
-        """Reopen the port, identify the controller and restore the commanded exposures and lit dies."""
-        with self._lock:
-            self._reconnect("reconnect()")
-
-    def close(self) -> None:
-        """Close the port (dies stay as they are; the context manager switches them off first)."""
-        with self._lock:
-            self._close_link()
-
-    @property
-    def is_open(self) -> bool:
-        return self._link is not None
-
+    # -- context manager ---------------------------------------------------------------------------------
     def __enter__(self) -> LedController:
         return self
 
@@ -302,123 +264,19 @@ class LedController:
         who = f"{self.info.name} {self.info.version}" if self.info else "unidentified"
         return f"<LedController {self.port} {who}{'' if self.is_open else ' closed'}>"
 
-    # -- transactions --------------------------------------------------------------------------------------
+    # -- transactions (ControllerLink does the exchange) ------------------------------------------------
     def command(self, verb: str, *args: object, timeout_s: float | None = None) -> Frame:
         """Send one request and return its ``ACK`` frame (``args[0]`` is the verb), retrying and reconnecting
         as configured. Raises :class:`ControllerTimeout`, :class:`ProtocolError`, :class:`DeviceError` or
         :class:`ConnectionLost`."""
         with self._lock:
             if self._restore_pending and self._link is not None:
-                self._restore(dict(self._exposures), set(self._leds), self._analyser)
+                self._restore(self._commanded())
             return self._transact(verb, args, timeout_s=self.timeout_s if timeout_s is None else timeout_s)
 
-    def _transact(self, verb: str, args: tuple, *, timeout_s: float, retries: int | None = None,
-                  reconnects: int | None = None) -> Frame:
-        with self._lock:
-            if self._link is None:
-                raise ControllerError(f"LED controller on {self.port} is closed; call LedController.open() "
-                                      "again", port=self.port, command=verb)
-            retries = self.retries if retries is None else retries
-            reconnects_left = self.reconnects if reconnects is None else reconnects
-            self._seq = next_seq(self._seq)
-            seq = self._seq
-            request = encode_frame(seq, verb, *args)
-            text = " ".join([verb, *map(str, args)])
-            where = f"LED controller on {self.port}: {text} (seq {seq})"
-            attempt, problems = 0, []
-            while True:
-                attempt += 1
-                try:
-                    kind, payload = self._exchange(seq, verb, request, timeout_s)
-                except _LINK_ERRORS as exc:
-                    problems.append(f"link failed ({exc})")
-                    if reconnects_left <= 0:
-                        raise ConnectionLost(f"{where}: {problems[-1]}; reconnect with controller.reconnect() "
-                                             "or check the cable", port=self.port, command=text) from exc
-                    reconnects_left -= 1
-                    self._reconnect(text)
-                    attempt -= 1  # reopening does not use up a retry
-                    continue
-                if kind == "ack":
-                    return payload
-                if kind == "nak":
-                    code, detail = payload
-                    if code in RETRYABLE_CODES and attempt <= retries:
-                        problems.append(f"NAK {code.name}")
-                        if code == ErrorCode.BUSY:
-                            time.sleep(self.busy_backoff_s)
-                        continue
-                    name = code.name if isinstance(code, ErrorCode) else "UNKNOWN_CODE"
-                    raise DeviceError(f"{where} refused: NAK {int(code)} {name} {detail}".rstrip()
-                                      + (f" (after {attempt} attempts)" if attempt > 1 else ""),
-                                      code=code, detail=detail, port=self.port, command=text)
-                problems.append(payload)
-                if kind == "echo":
-                    raise ProtocolError(f"{where}: {payload}", port=self.port, command=text)
-                if attempt <= retries:
-                    continue
-                summary = f"{attempt} attempt{'s' * (attempt > 1)}: " + "; ".join(problems)
-                if kind == "timeout":
-                    raise ControllerTimeout(f"{where}: no valid reply after {summary}; "
-                                            + _HINT_TIMEOUT.format(baud=self.baudrate), port=self.port,
-                                            command=text)
-                raise ProtocolError(f"{where}: no valid reply after {summary}; check for electrical noise on "
-                                    "the cable, a wrong baud rate or another device on this port",
-                                    port=self.port, command=text)
-
-    def _exchange(self, seq: int, verb: str, request: bytes, timeout_s: float) -> tuple[str, object]:
-        """One attempt: ("ack", Frame) | ("nak", (code, detail)) | ("timeout"|"garbled"|"echo", problem)."""
-        self._rx = b""
-        self._link.reset_input_buffer()
-        self._link.write(request)
-        self._link.flush()
-        deadline = time.monotonic() + timeout_s
-        echoed = False
-        while True:
-            line = self._read_line(deadline)
-            if line is None:
-                if echoed:
-                    return "echo", ("the port echoes each request back: it is a loopback (loop://) or a terminal "
-                                    "with echo, not an LED controller")
-                return "timeout", f"no reply within {timeout_s:.2f} s"
-            if line.rstrip(b"\r\n") == request.rstrip(b"\n"):
-                echoed = True
-                continue
-            try:
-                frame = decode_frame(line)
-            except FrameError as exc:
-                return "garbled", f"garbled reply ({exc})"
-            if frame.verb == "EVT":
-                self._on_event(frame)
-                continue
-            if frame.verb not in ("ACK", "NAK"):
-                return "garbled", f"unexpected frame {line!r} (not ACK, NAK or EVT)"
-            if frame.seq != seq and not (frame.verb == "NAK" and frame.seq is None):
-                continue  # a late reply to an earlier attempt or command
-            if frame.verb == "ACK":
-                if not frame.args or frame.args[0] != verb:
-                    return "garbled", f"reply {line!r} does not acknowledge {verb}"
-                return "ack", frame
-            if not frame.args or not frame.args[0].isdigit():
-                return "garbled", f"NAK without a numeric error code: {line!r}"
-            code: ErrorCode | int = int(frame.args[0])
-            code = ErrorCode(code) if code in ErrorCode._value2member_map_ else code
-            return "nak", (code, " ".join(frame.args[2:]))
-
-    def _read_line(self, deadline: float) -> bytes | None:
-        while True:
-            if b"\n" in self._rx:
-                line, self._rx = self._rx.split(b"\n", 1)
-                return line + b"\n"
-            if len(self._rx) > 2 * MAX_LINE_BYTES:
-                line, self._rx = self._rx, b""
-                return line  # noise without newline: decode_frame rejects it
-            if time.monotonic() >= deadline:
-                return None
-            self._rx += self._link.read(max(1, self._link.in_waiting))
-
+    # -- the link's hooks: identify, snapshot and restore the commanded state, events ----------------------
     def _on_event(self, frame: Frame) -> None:
-        self.events.append(frame)
+        super()._on_event(frame)
         if frame.args[:1] == ("OVERTEMP",):
             self._leds.clear()  # the firmware switched every die off
         elif frame.args[:1] == ("BOOT",):
@@ -435,7 +293,7 @@ class LedController:
                 if time.monotonic() >= deadline:
                     last = "" if isinstance(exc, ControllerTimeout) else f" (last reply: NAK {exc.detail})"
                     raise ControllerTimeout(f"LED controller on {self.port}: no answer to ID within "
-                                            f"{within_s:.1f} s{last}; " + _HINT_TIMEOUT.format(baud=self.baudrate)
+                                            f"{within_s:.1f} s{last}; " + HINT_TIMEOUT.format(baud=self.baudrate)
                                             + " (boards that reset on open may need a larger open_timeout_s)",
                                             port=self.port, command="ID") from exc
         info = self._info_from(frame)
@@ -450,29 +308,13 @@ class LedController:
         except ControllerError:
             self._device_exposures.clear()
 
-    def _reconnect(self, during: str) -> None:
-        self.reconnect_count += 1
-        exposures, leds, analyser = dict(self._exposures), set(self._leds), self._analyser
-        self._close_link()
-        deadline = time.monotonic() + self.reconnect_timeout_s
-        while True:
-            try:
-                self._link = _open_link(self.port, self.baudrate)
-                self._handshake(within_s=max(deadline - time.monotonic(), self.timeout_s))
-                break
-            except ControllerError as exc:
-                self._close_link()
-                if time.monotonic() >= deadline:
-                    last = str(exc).removeprefix(f"LED controller on {self.port}: ").split("; ")[0]
-                    raise ConnectionLost(f"LED controller on {self.port}: link lost during {during} and not "
-                                         f"back within {self.reconnect_timeout_s:.1f} s (last try: {last}); "
-                                         "check the cable and power, then call reconnect()",
-                                         port=self.port, command=during) from exc
-                time.sleep(0.05)
-        self._restore(exposures, leds, analyser)
+    def _commanded(self) -> tuple[dict[str, int], set[tuple[int, str]], str | None]:
+        """Exposures, lit dies and analyser state the host has commanded (a copy)."""
+        return dict(self._exposures), set(self._leds), self._analyser
 
-    def _restore(self, exposures: dict[str, int], leds: set[tuple[int, str]], analyser: str | None = None) -> None:
+    def _restore(self, state: tuple[dict[str, int], set[tuple[int, str]], str | None]) -> None:
         """Command the exposures, lit dies and analyser state again (after a reconnection or a restart)."""
+        exposures, leds, analyser = state
         self._restore_pending = False
         once = {"timeout_s": self.timeout_s, "reconnects": 0}
         if analyser is not None and self.has_analyser:
@@ -485,14 +327,6 @@ class LedController:
         self._transact("ALLOFF", (), **once)
         for index, colour in sorted(leds):
             self._transact("LED", (index, COLOURS[colour], "ON"), **once)
-
-    def _close_link(self) -> None:
-        if self._link is not None:
-            try:
-                self._link.close()
-            except _LINK_ERRORS:
-                pass
-            self._link = None
 
 
 def _candidates() -> list[str]:

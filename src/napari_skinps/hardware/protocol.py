@@ -9,6 +9,7 @@ ErrorCode                    NAK error codes; ``RETRYABLE_CODES`` the ones a hos
 FrameError, ChecksumError    raised by :func:`decode_frame` (``ValueError`` subclasses)
 COLOURS, COLOUR_LETTERS      die colours of the LZC-A0MD40 and their one-letter protocol names
 check_index, check_colour, check_exposure_us   argument validators shared by host and simulator
+                             (raise :class:`~.errors.ControllerArgumentError`, a ``ValueError``)
 ANALYSER_STATES, check_analyser_state   the motorised analyser's ``POL`` states (``PAR``/``CROSS``) and their
                              validator; ``CAPABILITY_ANALYSER`` the ``ID`` token announcing one (``POL=1``)
 format_leds, parse_leds      the ``LEDS=`` field (one hex nibble per LED) ↔ set of lit (index, colour)
@@ -27,6 +28,7 @@ from collections.abc import Iterable, Mapping
 from dataclasses import dataclass
 
 from ..errors import SkinpsError
+from .errors import ControllerArgumentError
 
 __all__ = [
     "ANALYSER_LETTERS",
@@ -233,9 +235,9 @@ def next_seq(seq: int) -> int:
 
 
 def check_index(index: object, *, n_leds: int = N_LEDS) -> int:
-    """Validate an LED index (0 … n_leds − 1); raises ``ValueError`` naming the argument."""
+    """Validate an LED index (0 … n_leds − 1); raises :class:`~.errors.ControllerArgumentError`."""
     if isinstance(index, bool) or not isinstance(index, int) or not 0 <= index < n_leds:
-        raise ValueError(f"index must be an int in 0…{n_leds - 1} (the LED number); got {index!r}")
+        raise ControllerArgumentError(f"index must be an int in 0…{n_leds - 1} (the LED number); got {index!r}")
     return index
 
 
@@ -245,15 +247,16 @@ def check_colour(colour: object) -> str:
         name = COLOUR_LETTERS.get(colour.upper(), colour.lower())
         if name in COLOURS:
             return name
-    raise ValueError(f"colour must be one of {sorted(COLOURS)} (or {sorted(COLOUR_LETTERS)}); got {colour!r}")
+    raise ControllerArgumentError(f"colour must be one of {sorted(COLOURS)} (or {sorted(COLOUR_LETTERS)}); "
+                                  f"got {colour!r}")
 
 
 def check_exposure_us(exposure_us: object) -> int:
     """Validate an exposure time in integer µs within ``MIN_EXPOSURE_US … MAX_EXPOSURE_US``."""
     if (isinstance(exposure_us, bool) or not isinstance(exposure_us, int)
             or not MIN_EXPOSURE_US <= exposure_us <= MAX_EXPOSURE_US):
-        raise ValueError(f"exposure_us must be an int in {MIN_EXPOSURE_US}…{MAX_EXPOSURE_US} µs; "
-                         f"got {exposure_us!r} (round a float with int(round(x)))")
+        raise ControllerArgumentError(f"exposure_us must be an int in {MIN_EXPOSURE_US}…{MAX_EXPOSURE_US} µs; "
+                                      f"got {exposure_us!r} (round a float with int(round(x)))")
     return exposure_us
 
 
@@ -264,8 +267,8 @@ def check_analyser_state(state: object) -> str:
         name = ANALYSER_LETTERS.get(state.upper(), state.lower())
         if name in ANALYSER_STATES:
             return name
-    raise ValueError(f"analyser state must be one of {sorted(ANALYSER_STATES)} (or "
-                     f"{sorted(ANALYSER_STATES.values())}); got {state!r}")
+    raise ControllerArgumentError(f"analyser state must be one of {sorted(ANALYSER_STATES)} (or "
+                                  f"{sorted(ANALYSER_STATES.values())}); got {state!r}")
 
 
 def format_leds(lit: Iterable[tuple[int, str]], *, n_leds: int = N_LEDS) -> str:
@@ -278,11 +281,11 @@ def format_leds(lit: Iterable[tuple[int, str]], *, n_leds: int = N_LEDS) -> str:
 
 
 def parse_leds(value: str) -> frozenset[tuple[int, str]]:
-    """Inverse of :func:`format_leds`; raises ``ValueError`` for anything but hex digits."""
+    """Inverse of :func:`format_leds`; raises :class:`FrameError` (a ``ValueError``) for anything but hex digits."""
     try:
         nibbles = [int(ch, 16) for ch in value]
     except ValueError:
-        raise ValueError(f"LEDS field must be hex digits, one per LED; got {value!r}") from None
+        raise FrameError(f"LEDS field must be hex digits, one per LED; got {value!r}") from None
     return frozenset((i, c) for i, n in enumerate(nibbles) for c, bit in _COLOUR_BITS.items() if n & bit)
 
 

@@ -24,7 +24,8 @@ from pathlib import Path
 import numpy as np
 
 from ..acquisition import GroundTruth
-from .camera import CAMERA_BACKENDS, Camera, create_camera
+from .camera import Camera, CameraSettingError, camera_backends, create_camera
+from .capture_records import CaptureSetupError
 from .led_controller import LedController
 from .sim_server import SimulatorServer
 from .simulator import DeviceSimulator
@@ -104,8 +105,8 @@ def load_capture_calibration(path: str | os.PathLike) -> CaptureCalibration:
         return CaptureCalibration(ref, ref, calibration_id(path), cal.light_dirs,
                                   _per_channel(cal.light_intensities, cal.channels), exposures, cal.pixel_size_mm)
     if not path.name.lower().endswith((".skinps.tif", ".skinps.tiff")):
-        raise ValueError(f"calibration {path}: expected a rig calibration .json (skinps calibrate) or an earlier "
-                         ".skinps.tif acquisition")
+        raise CaptureSetupError(f"calibration {path}: expected a rig calibration .json (skinps calibrate) or an "
+                                "earlier .skinps.tif acquisition")
     from ..io.native import read_acquisition
 
     acq = read_acquisition(path)
@@ -119,18 +120,18 @@ def parse_camera_spec(spec: str) -> tuple[str, dict]:
     ``"replay:DIR"`` → ``("replay", {"source": "DIR"})``; ``"<backend>:<device>"`` for other registered
     backends (e.g. a vendor SDK) → ``(backend, {"device": …})``."""
     if not isinstance(spec, str) or not spec.strip():
-        raise ValueError(f"camera must be 'sim', 'opencv:<index or path>' or 'replay:<folder or file>'; "
-                         f"got {spec!r}")
+        raise CameraSettingError(f"camera must be 'sim', 'opencv:<index or path>' or 'replay:<folder or file>'; "
+                                 f"got {spec!r}")
     name, _, arg = spec.strip().partition(":")
     name = "simulated" if name in ("sim", "simulated") else name
-    if name not in CAMERA_BACKENDS:
-        raise ValueError(f"camera {spec!r}: backend must be one of {sorted([*CAMERA_BACKENDS, 'sim'])}; "
-                         "e.g. 'sim', 'opencv:0', 'replay:captures/'")
+    if name not in camera_backends():
+        raise CameraSettingError(f"camera {spec!r}: backend must be one of {sorted([*camera_backends(), 'sim'])}; "
+                                 "e.g. 'sim', 'opencv:0', 'replay:captures/'")
     if name == "simulated":
         return name, {}
     if name == "replay":
         if not arg:
-            raise ValueError(f"camera {spec!r}: give the folder or .skinps.tif to replay, e.g. 'replay:DIR'")
+            raise CameraSettingError(f"camera {spec!r}: give the folder or .skinps.tif to replay, e.g. 'replay:DIR'")
         return name, {"source": arg}
     device: int | str = int(arg) if arg.isdigit() else (arg or 0)
     return name, {"device": device}
@@ -229,16 +230,16 @@ def open_rig(port: str | None, *, camera: str = "sim", calibration: str | os.Pat
     backend, options = parse_camera_spec(camera)
     simulate = port == SIMULATOR
     if backend == "simulated" and not simulate:
-        raise ValueError("camera 'sim' (the simulated rig) needs the simulated controller: pass --simulate "
-                         "(port 'simulator'), or choose a real camera such as 'opencv:0'")
+        raise CaptureSetupError("camera 'sim' (the simulated rig) needs the simulated controller: pass --simulate "
+                                "(port 'simulator'), or choose a real camera such as 'opencv:0'")
     cal = None if calibration is None else load_capture_calibration(calibration)
     server = SimulatorServer(DeviceSimulator(time_scale=time_scale, analyser=sim_analyser)) if simulate else None
     cam = ctl = None
     try:
         ctl = LedController.open(server.url if simulate else port, **(controller_options or {}))
         if cal is not None and cal.light_dirs is not None and len(cal.light_dirs) != ctl.info.n_leds:
-            raise ValueError(f"calibration {calibration} has {len(cal.light_dirs)} light directions but the LED "
-                             f"controller has {ctl.info.n_leds} LEDs; calibrate the lights of this rig")
+            raise CaptureSetupError(f"calibration {calibration} has {len(cal.light_dirs)} light directions but the LED "
+                                    f"controller has {ctl.info.n_leds} LEDs; calibrate the lights of this rig")
         if backend == "simulated":
             options = {**SIM_CAMERA_OPTIONS, "settings": sim_settings, "device": server, **(camera_options or {})}
             if cal is not None and cal.light_dirs is not None:

@@ -11,6 +11,7 @@ read_capture            read a captured file; refuses an incomplete one unless `
 capture_info            the ``metadata.extra["capture"]`` record of an acquisition (None if not captured)
 incomplete_path_for     the unused ``<name>.incomplete[-N].skinps.tif`` beside an output path
 output_path_for         an output path with ``.skinps.tif`` appended as ``io.write_acquisition`` does
+check_capture_output    that path checked before a capture: it must not exist, its folder must
 
 Sequence (thesis §4.5.1: 4 LEDs × red, green, blue, about 0.6 s on the thesis rig; ``docs/protocol.md``)::
 
@@ -50,11 +51,12 @@ from .capture_records import (
     CaptureFrame,
     CapturePlan,
     CaptureResult,
+    CaptureSetupError,
     IncompleteCaptureError,
 )
 from .errors import ControllerError
 
-__all__ = ["ANALYSER_MODES", "analyser_control", "capture", "capture_info", "grab_preview", "incomplete_path_for",
+__all__ = ["ANALYSER_MODES", "analyser_control", "capture", "capture_info", "check_capture_output", "grab_preview", "incomplete_path_for",
            "output_path_for", "read_capture"]
 
 SUFFIX = ".skinps.tif"  # io.SUFFIX, repeated so that importing the hardware package does not import tifffile
@@ -71,11 +73,11 @@ def analyser_control(controller, mode: str = "auto",
     """``(set_polariser to call before each polariser block, how)`` for a polarised capture.
 
     ``how`` is ``"motor"`` (``controller.set_analyser``: ``POL``, no prompt) or ``"operator"`` (``set_polariser``,
-    which asks someone to turn it; None if not given). Raises ``ValueError`` for an unknown ``mode`` and
+    which asks someone to turn it; None if not given). Raises :class:`CaptureSetupError` for an unknown ``mode`` and
     ``ControllerError`` for ``"motor"`` on a controller without an analyser.
     """
     if mode not in ANALYSER_MODES:
-        raise ValueError(f"analyser must be one of {', '.join(ANALYSER_MODES)}; got {mode!r}")
+        raise CaptureSetupError(f"analyser must be one of {', '.join(ANALYSER_MODES)}; got {mode!r}")
     fitted = bool(getattr(controller, "has_analyser", False))
     if mode == "motor" and not fitted:
         info = getattr(controller, "info", None)
@@ -97,6 +99,17 @@ def output_path_for(path: str | os.PathLike) -> Path:
     """``path`` with ``.skinps.tif`` appended when it has another ending (as ``io.write_acquisition`` does)."""
     path = Path(path)
     return path if path.name.endswith(SUFFIX) else path.with_name(path.name + SUFFIX)
+
+
+def check_capture_output(output: str | os.PathLike) -> Path:
+    """The output path of a capture (:func:`output_path_for`), checked before the first frame: it must not exist
+    (``FileExistsError``: captures are never overwritten) and its folder must (``FileNotFoundError``)."""
+    out = output_path_for(output)
+    if out.exists():
+        raise FileExistsError(f"{out} exists; refusing to overwrite a capture (choose another -o name)")
+    if not out.parent.is_dir():
+        raise FileNotFoundError(f"folder {out.parent} does not exist (for output {out.name})")
+    return out
 
 
 def incomplete_path_for(output: str | os.PathLike) -> Path:
@@ -172,8 +185,8 @@ class _Sequence:
         self.triggered = _externally_triggered(camera)
         info = camera.info
         if info.channels != 1 and "white" in plan.colours:
-            raise ValueError(f"colour 'white' needs a monochrome camera; {info.model} returns RGB images "
-                             "(capture red, green, blue only)")
+            raise CaptureSetupError(f"colour 'white' needs a monochrome camera; {info.model} returns RGB images "
+                                    "(capture red, green, blue only)")
         self.level = float(info.saturation_level)
         self.images = np.zeros((plan.n_light_images, *info.shape, len(plan.colours)), dtype=np.dtype(info.dtype))
         self.frames: list[CaptureFrame] = []
@@ -395,8 +408,8 @@ def capture(controller, camera, plan: CapturePlan | None = None, *, output: str 
         False) when there is an output path and at least one frame; the output itself is never written.
     FileExistsError
         ``output`` exists (nothing is captured).
-    ValueError
-        Bad arguments (nothing is captured).
+    CaptureSetupError
+        Bad arguments (nothing is captured; also a ``ValueError``).
     ControllerError
         ``analyser="motor"`` for a polarised plan on a controller without a motorised analyser (nothing is
         captured).
@@ -404,23 +417,19 @@ def capture(controller, camera, plan: CapturePlan | None = None, *, output: str 
     plan = plan or CapturePlan()
     dirs = np.asarray(light_dirs, dtype=np.float64)
     if dirs.shape != (len(plan.lights), 3):
-        raise ValueError(f"light_dirs must be ({len(plan.lights)}, 3), one per LED of the plan; got {dirs.shape}")
+        raise CaptureSetupError(f"light_dirs must be ({len(plan.lights)}, 3), one per LED of the plan; "
+                                f"got {dirs.shape}")
     if controller.info is None:  # before the analyser choice: has_analyser comes from the ID reply
         controller.identify()
     how = None
     if plan.polariser_states != ("none",):
         set_polariser, how = analyser_control(controller, analyser, set_polariser)
         if set_polariser is None:
-            raise ValueError(f"polariser_states {plan.polariser_states} need set_polariser (a function that asks "
-                             "the operator to turn the analyser) or a controller with a motorised analyser")
+            raise CaptureSetupError(f"polariser_states {plan.polariser_states} need set_polariser (a function that "
+                                    "asks the operator to turn the analyser) or a controller with a motorised analyser")
     elif analyser not in ANALYSER_MODES:
-        raise ValueError(f"analyser must be one of {', '.join(ANALYSER_MODES)}; got {analyser!r}")
-    out = None if output is None else output_path_for(output)
-    if out is not None:
-        if out.exists():
-            raise FileExistsError(f"{out} exists; refusing to overwrite a capture (choose another -o name)")
-        if not out.parent.is_dir():
-            raise FileNotFoundError(f"folder {out.parent} does not exist (for output {out.name})")
+        raise CaptureSetupError(f"analyser must be one of {', '.join(ANALYSER_MODES)}; got {analyser!r}")
+    out = None if output is None else check_capture_output(output)
     seq = _Sequence(controller, camera, plan, abort, progress, how)
     started, t0 = _utc_now(), time.perf_counter()
     kwargs = {"light_dirs": dirs, "light_intensities": light_intensities, "pixel_size_mm": pixel_size_mm,

@@ -26,6 +26,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Literal
 
+from .errors import ControllerArgumentError
 from .protocol import MAX_LINE_BYTES, encode_frame
 from .simulator import DeviceSimulator
 
@@ -75,7 +76,7 @@ class SimulatorServer:
     def __init__(self, device: DeviceSimulator | None = None, *, transport: Literal["socket", "pty"] = "socket",
                  reconnectable: bool = True, reset_on_connect: bool = True, seed: int = 0):
         if transport not in ("socket", "pty"):
-            raise ValueError(f"transport must be 'socket' or 'pty'; got {transport!r}")
+            raise ControllerArgumentError(f"transport must be 'socket' or 'pty'; got {transport!r}")
         self.device = device if device is not None else DeviceSimulator()
         self.transport = transport
         self.reconnectable = reconnectable
@@ -107,9 +108,9 @@ class SimulatorServer:
         """Switch a fault on for the next ``count`` requests (``None``: every request until cleared), after
         letting ``after`` requests pass. Faults fire one per request, in the order they were injected."""
         if fault not in FAULTS:
-            raise ValueError(f"fault must be one of {sorted(FAULTS)}; got {fault!r}")
+            raise ControllerArgumentError(f"fault must be one of {sorted(FAULTS)}; got {fault!r}")
         if count is not None and count < 1:
-            raise ValueError(f"count must be >= 1 or None (until clear_faults()); got {count!r}")
+            raise ControllerArgumentError(f"count must be >= 1 or None (until clear_faults()); got {count!r}")
         with self._faults_lock:
             self._faults.append(_Fault(fault, count, int(after), float(delay_s)))
 

@@ -22,6 +22,7 @@ from collections.abc import Callable
 from dataclasses import dataclass
 
 from ..errors import SkinpsError
+from .errors import ControllerArgumentError
 from .protocol import (
     ANALYSER_LETTERS,
     ANALYSER_STATES,
@@ -183,7 +184,7 @@ class DeviceSimulator:
         """Set the analyser state without a command (an operator turning it, or the simulated rig taking the
         polarisers off with ``"none"``); the next triggers record it."""
         if state not in ("none", *ANALYSER_STATES):
-            raise ValueError(f"state must be 'none', 'parallel' or 'crossed'; got {state!r}")
+            raise ControllerArgumentError(f"state must be 'none', 'parallel' or 'crossed'; got {state!r}")
         with self._lock:
             self.analyser_state = state
 

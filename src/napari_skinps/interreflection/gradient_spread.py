@@ -9,6 +9,7 @@ Public objects
 --------------
 spread_gradients        red, green, blue gradients → corrected gradients (p, q) and t
 GradientSpreadParams    frozen record of the method's parameters
+SPREAD_PATHS            the search curves (``GradientSpreadParams.path``): linear, quadratic
 integrability_residual  discrete curl ``∂p/∂y − ∂q/∂x`` on the cell grid (Dong & Liang constraint)
 InterreflectionError    invalid input (a ``ValueError``), shared with :mod:`napari_skinps.interreflection.correction`
 
@@ -31,11 +32,13 @@ from scipy.sparse import linalg as splinalg
 
 from ..errors import SkinpsError
 
-__all__ = ["GradientSpreadParams", "InterreflectionError", "integrability_residual", "spread_gradients"]
+__all__ = ["SPREAD_PATHS", "GradientSpreadParams", "InterreflectionError", "integrability_residual",
+           "spread_gradients"]
 
 #: ISO 16610-61 Gaussian: σ = λc · √(ln 2 / (2π²)).
 _SIGMA_PER_CUTOFF = math.sqrt(math.log(2) / (2 * math.pi ** 2))
-_PATHS = {"linear", "quadratic"}
+#: Search curves in gradient space (:attr:`GradientSpreadParams.path`).
+SPREAD_PATHS = ("linear", "quadratic")
 
 
 class InterreflectionError(SkinpsError, ValueError):
@@ -85,8 +88,8 @@ class GradientSpreadParams:
     cg_rtol: float = 1e-3
 
     def __post_init__(self):
-        if self.path not in _PATHS:
-            raise InterreflectionError(f"path must be one of {sorted(_PATHS)}, got {self.path!r}")
+        if self.path not in SPREAD_PATHS:
+            raise InterreflectionError(f"path must be one of {list(SPREAD_PATHS)}, got {self.path!r}")
         lo, hi = self.t_bounds
         if not (np.isfinite(lo) and np.isfinite(hi) and lo <= hi):
             raise InterreflectionError(f"t_bounds must be finite (lo, hi) with lo <= hi, got {self.t_bounds}")

@@ -238,7 +238,9 @@ def read_calibrated_params(path) -> dict:
 
     Raises
     ------
-    ValueError
+    FileNotFoundError
+        No ``correction.json``.
+    InterreflectionError
         The file is not a segmentation correction or its weight is not in [0, 1].
     """
     p = Path(path)
@@ -250,11 +252,11 @@ def read_calibrated_params(path) -> dict:
         seg = record["segmentation"]
         out = {k: seg[k] for k in CARRIED_PARAMS}
     except (json.JSONDecodeError, KeyError, TypeError):
-        raise ValueError(f"{p}: not a segmentation correction record (needs segmentation.{', '.join(CARRIED_PARAMS)})"
-                         ) from None
+        raise InterreflectionError(f"{p}: not a segmentation correction record (needs "
+                                   f"segmentation.{', '.join(CARRIED_PARAMS)})") from None
     w = out["weight"]
     if isinstance(w, bool) or not isinstance(w, (int, float)) or not 0 <= w <= 1:
-        raise ValueError(f"{p}: segmentation.weight must be in [0, 1], got {w!r}")
+        raise InterreflectionError(f"{p}: segmentation.weight must be in [0, 1], got {w!r}")
     out["calibrated"] = bool(record.get("calibration"))
     out["labels"] = record.get("labels")
     return out

@@ -1,12 +1,18 @@
-"""Reading and writing: the native acquisition format, importers, X3P and meshes, reconstruction output folders, reports and figures.
+"""Reading and writing: the native acquisition format and importers, height maps as TIFF, X3P and meshes,
+reconstruction output folders, strict JSON, measurement reports and figures.
 
 Modules
 -------
 ::
 
-    figures  PNG report figures of a reconstruction (albedo, normals, height per channel, error vs ground truth).
-    native   Reading and writing acquisitions.
-    report   Writing a :class:`napari_skinps.roughness.measurement.MeasurementReport` as CSV and JSON ...
-    results  Read back a reconstruction output folder (the public layout written by ...
-    x3p      Exporting height maps as ISO 25178-72 X3P and meshes as PLY / STL (Qt-free).
+    native   ``.skinps.tif`` read/write (atomic, never over a raw capture), DiLiGenT / UW / image-folder
+             importers, height maps as float32 TIFF with the pixel size, ``atomic_write`` for single files.
+    output   THE output-folder helper every command uses: checked, written in a temporary folder, moved into
+             place at the end (``output_folder``, ``check_output_folder``, ``move_into_place``).
+    jsonio   THE strict JSON writer (no NaN tokens; numpy to Python): ``json_text``, ``write_json``.
+    results  read a reconstruction output folder back (heights, masks, pixel size, report, metadata).
+    report   a measurement report as CSV and JSON (units, settings, ROI geometry, pseudonymous metadata).
+    x3p      height maps as ISO 25178-72 X3P, written and read back (checksums verified).
+    meshes   height maps as triangle meshes: grid triangulation, PLY and binary STL.
+    figures  PNG report figures of a reconstruction (matplotlib Agg; never imported by computation modules).
 """

@@ -13,6 +13,7 @@ atomic_write        context manager: write to a temporary file, rename into plac
 detect_format       name of the layout a path holds.
 write_height_tiff   a height map as float32 TIFF with its pixel size (resolution tags) and unit, atomically.
 read_height_tiff    read it back: ``(height, pixel_size_mm, unit)``.
+ExportError         bad input to a writer here, in :mod:`.x3p` or :mod:`.meshes` (a ``ValueError``).
 
 The ``.skinps.tif`` format
 --------------------------
@@ -46,9 +47,11 @@ import numpy as np
 import tifffile
 
 from ..acquisition import Acquisition, AcquisitionError, AcquisitionMetadata, GroundTruth
+from ..errors import SkinpsError
 
 __all__ = [
     "FORMAT_VERSION",
+    "ExportError",
     "SUFFIX",
     "atomic_write",
     "read_height_tiff",
@@ -68,6 +71,10 @@ SUFFIX = ".skinps.tif"
 # zlib level 1: lossless and ~10× faster to write than the default level, for files only ~10 % larger.
 _COMPRESSION = {"compression": "zlib", "compressionargs": {"level": 1}}
 _IMAGE_EXTS = (".png", ".tif", ".tiff", ".bmp", ".jpg", ".jpeg", ".pgm", ".ppm")
+
+
+class ExportError(SkinpsError, ValueError):
+    """Bad input to a writer (height TIFF, X3P, mesh), or a damaged / unsupported exported file."""
 
 
 # ---------------------------------------------------------------------------------------------- atomic writes
@@ -209,7 +216,7 @@ def read_acquisition(path: str | os.PathLike, *, allow_incomplete: bool = False)
     if any(n.startswith("gt_") for n in arrays):
         gt = GroundTruth(normals=arrays.get("gt_normals"), height_mm=arrays.get("gt_height_mm"),
                          mask=None if "gt_mask" not in arrays else arrays["gt_mask"] > 0)
-    meta = AcquisitionMetadata.from_dict(header.get("metadata"))
+    meta = AcquisitionMetadata.from_dict(header.get("metadata"), stored_in=path)
     capture = meta.extra.get("capture")
     if isinstance(capture, dict) and capture.get("complete") is False and not allow_incomplete:
         raise AcquisitionError(
@@ -242,7 +249,7 @@ def write_height_tiff(path: str | os.PathLike, height: np.ndarray, *, pixel_size
     """
     height = np.asarray(height, dtype=np.float32)
     if height.ndim != 2:
-        raise ValueError(f"height must be (H, W), got shape {height.shape}")
+        raise ExportError(f"height must be (H, W), got shape {height.shape}")
     unit = unit or ("mm" if pixel_size_mm else "px")
     tags = {}
     if pixel_size_mm:

@@ -35,7 +35,6 @@ from __future__ import annotations
 import contextlib
 import csv
 import datetime as _dt
-import json
 import math
 import os
 from pathlib import Path
@@ -43,6 +42,7 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import SkinpsError
+from .jsonio import json_text
 from .native import atomic_write
 
 __all__ = ["METADATA_FIELDS", "SCHEMA", "ReportError", "output_paths", "report_rows", "report_to_dict",
@@ -159,7 +159,7 @@ def _write_csv(tmp: Path, header, rows):
 
 
 def write_report(report, csv_path: str | os.PathLike, *, overwrite: bool = False,
-                 source: str | None = None) -> dict[str, Path]:
+                 source: str | None = None, extra: dict | None = None) -> dict[str, Path]:
     """Write ``<stem>.csv``, ``<stem>.json`` and (with wrinkle labels) ``<stem>_wrinkles.csv``.
 
     Parameters
@@ -171,6 +171,9 @@ def write_report(report, csv_path: str | os.PathLike, *, overwrite: bool = False
         Replace existing files; otherwise any existing target raises before anything is written.
     source : str, optional
         Input description stored in the JSON (e.g. the height file name).
+    extra : dict of str to (path, callable), optional
+        Further files written in the same all-or-none step: ``{key: (path, write(temporary_path))}`` (the
+        ``skinps measure`` X3P and mesh).
 
     Returns
     -------
@@ -188,6 +191,8 @@ def write_report(report, csv_path: str | os.PathLike, *, overwrite: bool = False
     paths = output_paths(csv_path)
     if report.labels is None:
         del paths["wrinkles"]
+    extra = dict(extra or {})
+    paths.update({k: Path(p) for k, (p, _write) in extra.items()})
     if not overwrite:
         existing = [str(p) for p in paths.values() if p.exists()]
         if existing:
@@ -199,8 +204,10 @@ def write_report(report, csv_path: str | os.PathLike, *, overwrite: bool = False
     with contextlib.ExitStack() as stack:
         tmps = {k: stack.enter_context(atomic_write(p, overwrite=overwrite)) for k, p in paths.items()}
         _write_csv(tmps["csv"], CSV_FIELDS, report_rows(report))
-        tmps["json"].write_text(json.dumps(doc, indent=1, allow_nan=False), encoding="utf-8")
+        tmps["json"].write_text(json_text(doc, indent=1), encoding="utf-8")
         if "wrinkles" in tmps:
             _write_csv(tmps["wrinkles"], ["roi", "label", *_wrinkle_header(report)],
                        wrinkle_rows(report))
+        for k, (_path, write) in extra.items():
+            write(tmps[k])
     return paths

@@ -106,6 +106,6 @@ def read_reconstruction(path: str | os.PathLike, *, channels=None) -> SavedRecon
             raise ResultsError(f"{path / ch / 'mask.png'}: missing or not {h.shape[1]}×{h.shape[0]} px")
         heights[ch], masks[ch] = h, m > 0
         pixel_size = ps if pixel_size is None else pixel_size
-    md = AcquisitionMetadata.from_dict(report.get("input", {}).get("metadata"))
+    md = AcquisitionMetadata.from_dict(report.get("input", {}).get("metadata"), stored_in=report_path)
     return SavedReconstruction(path=path, heights=heights, masks=masks, pixel_size_mm=pixel_size, report=report,
                                metadata=md)

@@ -10,4 +10,5 @@ Modules
     skin_specular   Torrance–Sparrow specular parameters of skin: one documented default, and a fit from images.
     specular_shape  Shape from specular reflection with a slant/tilt search space (thesis §5.4–5.7), vectorised.
     umov            The Umov effect: degree of polarisation per channel, light (phase angle) and region; P against ...
+    workflow        The stage as one Qt-free run (settings → result → output folder), shared by the CLI and the dock.
 """

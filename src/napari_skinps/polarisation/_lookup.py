@@ -18,6 +18,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..reflectance import VIEW_DIR
+from .separation import PolarisationError
 
 MAX_SLANT = float(np.deg2rad(85.0))
 _R_MAX = float(np.tan(MAX_SLANT / 2))  # stereographic radius of the largest slant
@@ -255,7 +256,7 @@ def model_scale(tab: Table, normals, obs) -> float:
     pred = tab.bilinear(normals[:, 0] / d, normals[:, 1] / d, None)[0][:tab.K].astype(np.float64)
     denom = float((pred ** 2).sum())
     if denom <= 0:
-        raise ValueError("the specular model is 0 at every pixel's normal; cannot fit its scale")
+        raise PolarisationError("the specular model is 0 at every pixel's normal; cannot fit its scale")
     return float((pred * obs).sum()) / denom
 
 

@@ -26,6 +26,7 @@ from pathlib import Path
 import numpy as np
 
 from ..reflectance import SKIN_REFRACTIVE_INDEX, TorranceSparrowParams
+from .separation import PolarisationError
 
 __all__ = ["TABLE_COLUMNS", "SpecularTable", "SpecularTableRow", "read_specular_table", "specular_table_from_fits",
            "write_specular_table"]
@@ -63,19 +64,19 @@ class SpecularTableRow:
 
     def __post_init__(self):
         if not str(self.skin_type).strip():
-            raise ValueError("a specular table row needs a skin_type")
+            raise PolarisationError("a specular table row needs a skin_type")
         if not (math.isfinite(self.rho_s) and self.rho_s >= 0 and 0 < self.m <= 2 and math.isfinite(self.eta)
                 and 1 < self.eta < 4):
-            raise ValueError(f"skin type {self.skin_type!r}: need finite rho_s >= 0, 0 < m <= 2, 1 < eta < 4; got "
-                             f"rho_s {self.rho_s}, m {self.m}, eta {self.eta}")
+            raise PolarisationError(f"skin type {self.skin_type!r}: need finite rho_s >= 0, 0 < m <= 2, 1 < eta < 4; "
+                                    f"got rho_s {self.rho_s}, m {self.m}, eta {self.eta}")
         for name in ("rho_s_sd", "m_sd"):
             v = getattr(self, name)
             if not (math.isnan(v) or (math.isfinite(v) and v >= 0)):
-                raise ValueError(f"skin type {self.skin_type!r}: {name} must be >= 0 or empty, got {v}")
+                raise PolarisationError(f"skin type {self.skin_type!r}: {name} must be >= 0 or empty, got {v}")
         if isinstance(self.n, bool) or not isinstance(self.n, int) or self.n < 0:
-            raise ValueError(f"skin type {self.skin_type!r}: n must be a count >= 0, got {self.n!r}")
+            raise PolarisationError(f"skin type {self.skin_type!r}: n must be a count >= 0, got {self.n!r}")
         if not str(self.source).strip():
-            raise ValueError(f"skin type {self.skin_type!r}: every row needs its source")
+            raise PolarisationError(f"skin type {self.skin_type!r}: every row needs its source")
 
 
 @dataclass(frozen=True)
@@ -86,11 +87,11 @@ class SpecularTable:
 
     def __post_init__(self):
         if not self.rows:
-            raise ValueError("a specular table needs at least one row")
+            raise PolarisationError("a specular table needs at least one row")
         names = [r.skin_type.lower() for r in self.rows]
         dup = sorted({n for n in names if names.count(n) > 1})
         if dup:
-            raise ValueError(f"skin types must be unique in a specular table; repeated: {', '.join(dup)}")
+            raise PolarisationError(f"skin types must be unique in a specular table; repeated: {', '.join(dup)}")
 
     @property
     def skin_types(self) -> tuple:
@@ -100,8 +101,8 @@ class SpecularTable:
         for r in self.rows:
             if r.skin_type.lower() == str(skin_type).lower():
                 return r
-        raise ValueError(f"no specular parameters for skin type {skin_type!r} in this table; it has: "
-                         f"{', '.join(self.skin_types)}")
+        raise PolarisationError(f"no specular parameters for skin type {skin_type!r} in this table; it has: "
+                                f"{', '.join(self.skin_types)}")
 
     def params(self, skin_type: str, *, fresnel: str = "exact") -> TorranceSparrowParams:
         r = self.row(skin_type)
@@ -132,7 +133,7 @@ def read_specular_table(path) -> SpecularTable:
 
     Raises
     ------
-    ValueError
+    PolarisationError
         Missing columns or a bad value; the message names the file and the row.
     """
     p = Path(path)
@@ -142,8 +143,8 @@ def read_specular_table(path) -> SpecularTable:
         reader = csv.DictReader(f)
         missing = [c for c in TABLE_COLUMNS if c not in (reader.fieldnames or [])]
         if missing:
-            raise ValueError(f"{p}: a specular table needs the columns {', '.join(TABLE_COLUMNS)}; missing "
-                             f"{', '.join(missing)}")
+            raise PolarisationError(f"{p}: a specular table needs the columns {', '.join(TABLE_COLUMNS)}; missing "
+                                    f"{', '.join(missing)}")
         rows = []
         for i, r in enumerate(reader, start=2):
             r = {k: (v or "").strip() for k, v in r.items() if k is not None}  # short rows: missing = empty
@@ -153,11 +154,11 @@ def read_specular_table(path) -> SpecularTable:
                     float(r["rho_s_sd"]) if r.get("rho_s_sd") else math.nan,
                     float(r["m_sd"]) if r.get("m_sd") else math.nan, int(r.get("n") or 0), r.get("source", "")))
             except (TypeError, ValueError) as exc:
-                raise ValueError(f"{p}, line {i}: {exc}") from None
+                raise PolarisationError(f"{p}, line {i}: {exc}") from None
     try:
         return SpecularTable(tuple(rows))
     except ValueError as exc:
-        raise ValueError(f"{p}: {exc}") from None
+        raise PolarisationError(f"{p}: {exc}") from None
 
 
 def write_specular_table(table: SpecularTable, path, *, overwrite: bool = False) -> Path:
@@ -184,12 +185,12 @@ def specular_table_from_fits(fits, skin_types, *, source: str | dict) -> Specula
 
     Raises
     ------
-    ValueError
+    PolarisationError
         Lengths differ, nothing given, or η differs within a type.
     """
     fits, skin_types = list(fits), [str(t).strip() for t in skin_types]
     if not fits or len(fits) != len(skin_types):
-        raise ValueError(f"need one skin type per fit; got {len(fits)} fits and {len(skin_types)} skin types")
+        raise PolarisationError(f"need one skin type per fit; got {len(fits)} fits and {len(skin_types)} skin types")
     params = [getattr(f, "params", f) for f in fits]  # TorranceSparrowFit or TorranceSparrowParams
     groups: dict = {}
     for t, prm in zip(skin_types, params):
@@ -198,12 +199,12 @@ def specular_table_from_fits(fits, skin_types, *, source: str | dict) -> Specula
     for t, ps in groups.items():
         etas = {round(p.eta, 6) for p in ps}
         if len(etas) != 1:
-            raise ValueError(f"skin type {t!r}: the fits use different refractive indices {sorted(etas)}")
+            raise PolarisationError(f"skin type {t!r}: the fits use different refractive indices {sorted(etas)}")
         rho = np.array([p.rho_s for p in ps])
         m = np.array([p.m for p in ps])
         sd = (lambda a: float(a.std(ddof=1)) if a.size > 1 else math.nan)  # noqa: E731
         if isinstance(source, dict) and t not in source:
-            raise ValueError(f"source names no provenance for skin type {t!r}")
+            raise PolarisationError(f"source names no provenance for skin type {t!r}")
         src = source[t] if isinstance(source, dict) else source
         rows.append(SpecularTableRow(t, float(rho.mean()), float(m.mean()), ps[0].eta, sd(rho), sd(m), len(ps),
                                      f"{src} ({len(ps)} fit{'s' if len(ps) != 1 else ''})"))

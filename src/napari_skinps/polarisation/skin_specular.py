@@ -5,12 +5,12 @@ term G, the exact Fresnel F with index η) and takes ρs and m for each skin typ
 (ref. [124], [Wey06]_), but it prints no values (no table or number for ρs or m appears in Chapter 5). So
 there are no thesis values to transcribe, and this module does not claim any per-skin-type values. The one
 default, :data:`SKIN_SPECULAR_DEFAULT`, is the project renderer's lobe, ``TorranceSparrowParams()`` of
-:mod:`napari_skinps.reflectance.core` (ρs 0.15, m 0.35, η 1.38). The synthetic evidence (docs/polarisation-evidence.md)
+:mod:`napari_skinps.reflectance.torrance_sparrow` (ρs 0.15, m 0.35, η 1.38). The synthetic evidence (docs/polarisation-evidence.md)
 is rendered with the same lobe. It is a plausible starting point, not a measurement of anyone's skin: fit ρs
 and m to your own acquisition with :func:`fit_torrance_sparrow` (near-flat skin, separated specular images).
 
 Conventions: ρs and m are those of thesis eq. 3.19 / 5.6 as implemented by
-:func:`napari_skinps.reflectance.core.torrance_sparrow` (Beckmann RMS slope m; the image term is
+:func:`napari_skinps.reflectance.torrance_sparrow` (Beckmann RMS slope m; the image term is
 ``π ρs F D G / (n·v)``, radiance relative to a white Lambertian surface facing the light).
 
 Per skin type: :class:`SpecularTable` holds one row (ρs, m, η, their SD, the number of fits and the source) per
@@ -45,6 +45,7 @@ import numpy as np
 from scipy.optimize import minimize_scalar
 
 from ..reflectance import SKIN_REFRACTIVE_INDEX, TorranceSparrowParams, torrance_sparrow
+from .separation import PolarisationError
 from .lobe_tables import (SpecularTable, SpecularTableRow, read_specular_table, specular_table_from_fits,
                              write_specular_table)
 
@@ -99,20 +100,20 @@ def skin_specular_params(skin_type: str | None = None, *, table: SpecularTable |
 
     Raises
     ------
-    ValueError
+    PolarisationError
         The type is not in the table (the message lists the table's types), or no type given for a table with
         several rows.
     """
     table = BUILTIN_SPECULAR_TABLE if table is None else table
     if skin_type is None:
         if len(table.rows) != 1:
-            raise ValueError(f"give a skin type; this table has: {', '.join(table.skin_types)}")
+            raise PolarisationError(f"give a skin type; this table has: {', '.join(table.skin_types)}")
         skin_type = table.rows[0].skin_type
     if table is BUILTIN_SPECULAR_TABLE and str(skin_type).lower() != "any":
-        raise ValueError(f"the built-in specular table has no values for skin type {skin_type!r}, only 'any' (the "
-                         "renderer's lobe): no per-skin-type values could be verified. Give a table of your own "
-                         "(read_specular_table; skinps specular-table builds one from fits) or fit the subject "
-                         "(fit_torrance_sparrow, --fit-specular)")
+        raise PolarisationError(f"the built-in specular table has no values for skin type {skin_type!r}, only "
+                                "'any' (the renderer's lobe): no per-skin-type values could be verified. Give a "
+                                "table of your own (read_specular_table; skinps specular-table builds one from "
+                                "fits) or fit the subject (fit_torrance_sparrow, --fit-specular)")
     return table.params(skin_type)
 
 
@@ -191,17 +192,17 @@ def fit_torrance_sparrow(specular, light_dirs, *, normals=None, mask=None, eta: 
     """
     S = np.asarray(specular, np.float64)
     if S.ndim != 3 or not np.all(np.isfinite(S)):
-        raise ValueError(f"specular must be a finite (K, H, W) array, got shape {S.shape}")
+        raise PolarisationError(f"specular must be a finite (K, H, W) array, got shape {S.shape}")
     K, H, W = S.shape
     L = np.asarray(light_dirs, np.float64)
     if L.shape != (K, 3):
-        raise ValueError(f"light_dirs must be ({K}, 3), got {L.shape}")
+        raise PolarisationError(f"light_dirs must be ({K}, 3), got {L.shape}")
     n = np.broadcast_to(np.array([0.0, 0.0, 1.0]), (H, W, 3)) if normals is None else np.asarray(normals, np.float64)
     if n.shape != (H, W, 3):
-        raise ValueError(f"normals must be ({H}, {W}, 3), got {n.shape}")
+        raise PolarisationError(f"normals must be ({H}, {W}, 3), got {n.shape}")
     m = np.ones((H, W), bool) if mask is None else np.asarray(mask, bool)
     if m.shape != (H, W) or not m.any():
-        raise ValueError(f"mask must be a non-empty ({H}, {W}) bool array")
+        raise PolarisationError(f"mask must be a non-empty ({H}, {W}) bool array")
     g = np.ones(K) if light_gain is None else np.asarray(light_gain, np.float64).reshape(K)
     idx = np.flatnonzero(m)
     if idx.size > max_pixels:
@@ -209,7 +210,7 @@ def fit_torrance_sparrow(specular, light_dirs, *, normals=None, mask=None, eta: 
     nn = n.reshape(-1, 3)[idx]
     obs = S.reshape(K, -1)[:, idx]
     if not np.any(obs > 0):
-        raise ValueError("specular images are all zero in the mask; nothing to fit")
+        raise PolarisationError("specular images are all zero in the mask; nothing to fit")
 
     def project(m_):
         """``(ρs(m), SSE)`` of the best amplitude at roughness m."""
@@ -267,7 +268,7 @@ def specular_lobe(specular, light_dirs, *, diffuse=None, mask=None, fit: bool = 
 
     Raises
     ------
-    ValueError
+    PolarisationError
         The fit failed (``TorranceSparrowFit.message`` says why): its values are not used.
 
     Returns
@@ -278,7 +279,8 @@ def specular_lobe(specular, light_dirs, *, diffuse=None, mask=None, fit: bool = 
     """
     if fit:
         if skin_type is not None or table is not None:
-            raise ValueError("fitting the lobe to the images replaces a skin type / table; give one or the other")
+            raise PolarisationError("fitting the lobe to the images replaces a skin type / table; give one or the "
+                                    "other")
         normals = None
         if diffuse is not None:
             from ..reconstruction.photometric_stereo import photometric_stereo
@@ -287,7 +289,7 @@ def specular_lobe(specular, light_dirs, *, diffuse=None, mask=None, fit: bool = 
             normals = np.where(np.isfinite(normals), normals, (0.0, 0.0, 1.0))
         result = fit_torrance_sparrow(specular, light_dirs, normals=normals, mask=mask)
         if not result.success:
-            raise ValueError(f"the Torrance–Sparrow fit failed: {result.message}; use the default lobe, a specular "
-                             "table row, or images with lights at two or more elevations")
+            raise PolarisationError(f"the Torrance–Sparrow fit failed: {result.message}; use the default lobe, a "
+                                    "specular table row, or images with lights at two or more elevations")
         return result.params, result
     return skin_specular_params(skin_type, table=table), None

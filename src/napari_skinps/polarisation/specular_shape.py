@@ -23,7 +23,7 @@ Ward" variant, §5.7). Pixels without specular evidence (maximum specular at or 
 pool; 1000 × 1000 px with 4 lights takes about 0.85 s of CPU time, 0.86 s wall on 2 shared cores
 (``benchmarks/bench_specular_shape.py``).
 
-Models come from :data:`napari_skinps.reflectance.core.REFLECTANCE_MODELS` (``"phong"``, ``"blinn_phong"``,
+Models come from :data:`napari_skinps.reflectance.REFLECTANCE_MODELS` (``"phong"``, ``"blinn_phong"``,
 ``"ward"``, ``"ward_anisotropic"``, ``"torrance_sparrow"``); their diffuse coefficient (``k_d``, ``rho_d``) is set to 0
 for the specular term.
 
@@ -32,7 +32,7 @@ Public objects
 shape_from_specular     normals from specular (+ diffuse) images; SpecularShape record
 specular_height         integrate a SpecularShape with :func:`napari_skinps.reconstruction.integration.integrate`
 search_space            per-pixel candidate normals between two pseudo-normal maps
-SPECULAR_MODELS         model names accepted
+SPECULAR_MODELS         model names accepted (from the reflectance registry); LIGHT_MODES
 SpecularShape           result record
 """
 
@@ -48,13 +48,15 @@ from ..reconstruction.gradients import normals_to_gradients
 from ..reconstruction.integration import integrate
 from ..reconstruction.photometric_stereo import NormalMap, photometric_stereo
 from . import _lookup as _lut
-from ..reflectance import reflectance_model
+from ..reflectance import REFLECTANCE_MODELS, reflectance_model
+from .separation import PolarisationError
 
-__all__ = ["SPECULAR_MODELS", "SpecularShape", "search_space", "shape_from_specular", "specular_height"]
+__all__ = ["LIGHT_MODES", "SPECULAR_MODELS", "SpecularShape", "search_space", "shape_from_specular", "specular_height"]
 
-#: Registry models with a specular lobe.
-SPECULAR_MODELS = ("torrance_sparrow", "ward", "ward_anisotropic", "phong", "blinn_phong")
-_LIGHT_MODES = ("all", "max")
+#: Registry models with a specular lobe (every model of the reflectance registry that is not diffuse only).
+SPECULAR_MODELS = tuple(sorted(name for name, m in REFLECTANCE_MODELS.items() if m.kind != "diffuse"))
+#: ``lights=``: the residual over every light, or over the brightest specular light only (thesis step 4).
+LIGHT_MODES = ("all", "max")
 _TARGETS = ("specular", "diffuse+specular")
 _DIFFUSE_FIELDS = ("k_d", "rho_d", "ambient")
 # (n_slant, n_tilt, refine) when not given: the fast setting for all lights on the specular images (3 × 3 grid
@@ -120,9 +122,9 @@ def search_space(n_upper, n_lower, *, n_slant: int = 7, n_tilt: int = 7, margin_
         Unit candidate normals.
     """
     if int(n_slant) < 1 or int(n_tilt) < 1:
-        raise ValueError(f"n_slant and n_tilt must be >= 1, got {n_slant}, {n_tilt}")
+        raise PolarisationError(f"n_slant and n_tilt must be >= 1, got {n_slant}, {n_tilt}")
     if not (np.isfinite(margin_deg) and margin_deg >= 0):
-        raise ValueError(f"margin_deg must be finite and >= 0, got {margin_deg}")
+        raise PolarisationError(f"margin_deg must be finite and >= 0, got {margin_deg}")
     nu = np.asarray(n_upper, np.float64).reshape(-1, 3)
     nl = np.asarray(n_lower, np.float64).reshape(-1, 3)
     s0, s1, tc, half = _lut.ranges(nu, nl, np.deg2rad(margin_deg))
@@ -134,12 +136,14 @@ def search_space(n_upper, n_lower, *, n_slant: int = 7, n_tilt: int = 7, margin_
 
 
 def _specular_params(model: str, params):
-    rm = reflectance_model(model)
+    if model not in REFLECTANCE_MODELS:
+        raise PolarisationError(f"unknown reflectance model {model!r}; valid: {list(SPECULAR_MODELS)}")
     if model not in SPECULAR_MODELS:
-        raise ValueError(f"model {model!r} has no specular lobe; valid: {list(SPECULAR_MODELS)}")
+        raise PolarisationError(f"model {model!r} has no specular lobe; valid: {list(SPECULAR_MODELS)}")
+    rm = reflectance_model(model)
     p = rm.params_type() if params is None else params
     if not isinstance(p, rm.params_type):
-        raise TypeError(f"model {model!r} takes {rm.params_type.__name__} params, got {type(p).__name__}")
+        raise PolarisationError(f"model {model!r} takes {rm.params_type.__name__} params, got {type(p).__name__}")
     zero = {f.name: 0.0 for f in dataclasses.fields(p) if f.name in _DIFFUSE_FIELDS}
     return rm, dataclasses.replace(p, **zero)
 
@@ -222,7 +226,7 @@ def shape_from_specular(specular, diffuse, light_dirs, *, model: str = "torrance
 
     Raises
     ------
-    ValueError
+    PolarisationError
         Unknown model / lights / target (the message lists the valid names), shape mismatch, NaN/inf.
 
     Notes
@@ -242,33 +246,33 @@ def shape_from_specular(specular, diffuse, light_dirs, *, model: str = "torrance
        parameters", J. SIAM 11(2), 431–441 (1963) (the refinement; a per-pixel 2×2 solve, vectorised by hand
        because ``scipy.optimize.least_squares`` solves one problem at a time).
     """
-    if lights not in _LIGHT_MODES:
-        raise ValueError(f"unknown lights mode {lights!r}; valid: {list(_LIGHT_MODES)}")
+    if lights not in LIGHT_MODES:
+        raise PolarisationError(f"unknown lights mode {lights!r}; valid: {list(LIGHT_MODES)}")
     if target not in _TARGETS:
-        raise ValueError(f"unknown target {target!r}; valid: {list(_TARGETS)}")
+        raise PolarisationError(f"unknown target {target!r}; valid: {list(_TARGETS)}")
     rm, sparams = _specular_params(model, params)
     if not (np.isfinite(prior) and prior >= 0):
-        raise ValueError(f"prior must be finite and >= 0, got {prior}")
+        raise PolarisationError(f"prior must be finite and >= 0, got {prior}")
     if int(table_size) < 64:
-        raise ValueError(f"table_size must be >= 64, got {table_size}")
+        raise PolarisationError(f"table_size must be >= 64, got {table_size}")
     defaults = _FAST if (lights, target) == ("all", "specular") else _FINE
     n_slant, n_tilt, refine = (d if x is None else int(x) for x, d in zip((n_slant, n_tilt, refine), defaults))
     if n_slant < 1 or n_tilt < 1 or refine < 0:
-        raise ValueError(f"n_slant, n_tilt must be >= 1 and refine >= 0, got {n_slant}, {n_tilt}, {refine}")
+        raise PolarisationError(f"n_slant, n_tilt must be >= 1 and refine >= 0, got {n_slant}, {n_tilt}, {refine}")
     S = np.asarray(specular, np.float32)
     D = np.asarray(diffuse, np.float32)
     if S.ndim != 3 or S.shape != D.shape:
-        raise ValueError(f"specular {S.shape} and diffuse {D.shape} must be the same (K, H, W) shape")
+        raise PolarisationError(f"specular {S.shape} and diffuse {D.shape} must be the same (K, H, W) shape")
     if not (np.all(np.isfinite(S)) and np.all(np.isfinite(D))):
-        raise ValueError("specular/diffuse images contain NaN or inf")
+        raise PolarisationError("specular/diffuse images contain NaN or inf")
     K, H, W = S.shape
     L = np.asarray(light_dirs, np.float64)
     if L.shape != (K, 3):
-        raise ValueError(f"light_dirs must be ({K}, 3) for {K} images, got {L.shape}")
+        raise PolarisationError(f"light_dirs must be ({K}, 3) for {K} images, got {L.shape}")
     L = L / np.linalg.norm(L, axis=1, keepdims=True)
     gain = np.ones(K) if light_gain is None else np.asarray(light_gain, np.float64).reshape(-1)
     if gain.shape != (K,) or not np.all(np.isfinite(gain)) or np.any(gain < 0):
-        raise ValueError(f"light_gain must be {K} finite values >= 0, got {np.shape(light_gain)}")
+        raise PolarisationError(f"light_gain must be {K} finite values >= 0, got {np.shape(light_gain)}")
     upper = photometric_stereo(S + D, L, mask=mask, dark_fraction=0.05)
     lower = photometric_stereo(D, L, mask=mask, dark_fraction=0.05)
     valid = upper.mask & lower.mask

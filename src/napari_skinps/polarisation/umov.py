@@ -33,7 +33,7 @@ import numpy as np
 
 from ..io.native import atomic_write
 from ..reconstruction.photometric_stereo import photometric_stereo
-from .separation import PolarisationSeparation
+from .separation import PolarisationError, PolarisationSeparation
 from ..reflectance import VIEW_DIR
 
 __all__ = ["DopRow", "UmovFit", "dop_table", "umov_fit", "write_dop_table"]
@@ -73,13 +73,13 @@ def _regions(rois, shape) -> dict[str, np.ndarray]:
     for name, m in dict(rois).items():
         m = np.asarray(m)
         if m.shape != shape:
-            raise ValueError(f"ROI {name!r} must be a {shape} mask like the images, got shape {m.shape}")
+            raise PolarisationError(f"ROI {name!r} must be a {shape} mask like the images, got shape {m.shape}")
         m = m.astype(bool)
         if not m.any():
-            raise ValueError(f"ROI {name!r} selects no pixel")
+            raise PolarisationError(f"ROI {name!r} selects no pixel")
         out[str(name)] = m
     if not out:
-        raise ValueError("rois is empty; pass None for the whole image")
+        raise PolarisationError("rois is empty; pass None for the whole image")
     return out
 
 
@@ -150,7 +150,7 @@ def write_dop_table(rows: list[DopRow], out_dir, *, stem: str = "umov_table", ti
     """
     out_dir = Path(out_dir)
     if not rows:
-        raise ValueError("no rows to write")
+        raise PolarisationError("no rows to write")
     paths = out_dir / f"{stem}.csv", out_dir / f"{stem}.md"
     for path, text in zip(paths, (_csv_text(rows), _markdown_text(rows, title))):
         with atomic_write(path, overwrite=overwrite) as tmp:
@@ -204,7 +204,7 @@ def umov_fit(sep: PolarisationSeparation, *, mask=None, albedo: dict | None = No
     K, H, W, C = sep.dop.shape
     region = np.ones((H, W), bool) if mask is None else np.asarray(mask, bool)
     if region.shape != (H, W):
-        raise ValueError(f"mask must be ({H}, {W}), got {region.shape}")
+        raise PolarisationError(f"mask must be ({H}, {W}), got {region.shape}")
     out = {}
     for c, ch in enumerate(sep.channels):
         if albedo is not None and ch in albedo:
@@ -217,7 +217,8 @@ def umov_fit(sep: PolarisationSeparation, *, mask=None, albedo: dict | None = No
         P = sep.dop[..., c][sel].astype(np.float64)
         x = 1.0 / np.broadcast_to(rho, (K, H, W))[sel]
         if P.size < 3 or np.ptp(x) == 0:
-            raise ValueError(f"channel {ch}: need >= 3 valid pixels with different albedo to fit P = a/albedo + b")
+            raise PolarisationError(f"channel {ch}: need >= 3 valid pixels with different albedo to fit "
+                                    "P = a/albedo + b")
         A = np.stack([x, np.ones_like(x)], axis=1)
         (a, b), *_ = np.linalg.lstsq(A, P, rcond=None)
         resid = P - A @ np.array([a, b])

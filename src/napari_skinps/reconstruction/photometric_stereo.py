@@ -213,9 +213,7 @@ def photometric_stereo(images, light_dirs, *, mask=None, method: str = "lsq", sa
     L = _check_lights(light_dirs, k)
     if not isinstance(min_lights, (int, np.integer)) or min_lights < 3 or k < min_lights:
         raise PhotometricStereoError(f"min_lights must be an integer >= 3 and <= the {k} lights, got {min_lights!r}")
-    dark_fraction = entry.default_dark_fraction if dark_fraction is None else float(dark_fraction)
-    if not 0.0 <= dark_fraction < 1.0:
-        raise PhotometricStereoError(f"dark_fraction must be in [0, 1), got {dark_fraction}")
+    dark_fraction = _check_dark_fraction(entry.default_dark_fraction if dark_fraction is None else dark_fraction)
     if not np.isfinite(images.sum()) and not np.isfinite(images).all():  # the sum is cheaper
         raise PhotometricStereoError("images contain NaN or inf values; replace them or exclude those pixels")
     mask = _bool_like(mask, (h, w), "mask")
@@ -264,6 +262,14 @@ def _scatter(v: np.ndarray, fill, sel: np.ndarray, size: int) -> np.ndarray:
     out[:] = fill
     out[sel] = v
     return out
+
+
+def _check_dark_fraction(dark_fraction) -> float:
+    """``dark_fraction`` as a float in [0, 1) (NaN refused), else :class:`PhotometricStereoError`."""
+    value = float(dark_fraction)
+    if not 0.0 <= value < 1.0:
+        raise PhotometricStereoError(f"dark_fraction must be in [0, 1), got {dark_fraction!r}")
+    return value
 
 
 def _check_lights(light_dirs, k: int) -> np.ndarray:

@@ -2,16 +2,19 @@
 
 Public objects
 --------------
-ChannelResult         normals, albedo, height and timings of one colour channel.
-Reconstruction        the results of every requested channel plus parameters, timings and versions.
-reconstruct           run photometric stereo and integration per channel.
-evaluate              errors against the acquisition's ground truth (angular, height RMS).
-summary_text          per-channel timings and errors as text (CLI output, dock results label).
-write_reconstruction  write the public output layout (see README "Output layout") atomically.
+ReconstructionSettings  channels, integrator, PS estimator, shadow threshold (defaults of the CLI and the dock).
+reconstruct             photometric stereo and integration per channel: ``reconstruct(acq, settings)``.
+ChannelResult           normals, albedo, height and timings of one colour channel.
+Reconstruction          the results of every requested channel plus parameters, settings, timings.
+evaluate                errors against the acquisition's ground truth (angular, height RMS).
+summary_text            per-channel timings and errors as text (CLI output, dock results label).
+write_reconstruction    write the public output layout (see README "Output layout") atomically.
+resolve_integrator      what ``"auto"`` stands for on a mask.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import os
 import platform
@@ -25,7 +28,7 @@ import numpy as np
 from .. import __version__
 from ..acquisition import CHANNELS, DERIVED_GREY, Acquisition
 from .integration import INTEGRATORS, IntegrationError, integrate
-from .photometric_stereo import NormalMap, PhotometricStereoError, photometric_stereo
+from .photometric_stereo import NormalMap, PhotometricStereoError, _check_dark_fraction, photometric_stereo
 from ..validation.metrics import angular_error_deg, height_rms, relief
 
 __all__ = [
@@ -34,6 +37,7 @@ __all__ = [
     "RELIEF_SIGMA_MM",
     "ChannelResult",
     "Reconstruction",
+    "ReconstructionSettings",
     "evaluate",
     "reconstruct",
     "resolve_integrator",
@@ -54,6 +58,49 @@ _PS_LABEL = {"lsq": "least squares", "robust": "robust (trimmed + Tukey IRLS)"}
 
 #: progress callback: (message, fraction done in [0, 1])
 Progress = Callable[[str, float], None]
+
+
+@dataclass(frozen=True)
+class ReconstructionSettings:
+    """How :func:`reconstruct` runs; the defaults are those of ``skinps reconstruct`` and the reconstruction dock.
+
+    Parameters
+    ----------
+    channels : "all", str or tuple of str
+        ``"all"`` = every stored channel; ``"grey"`` is derived from red, green, blue. A list becomes a tuple.
+    integrator : str
+        One of :data:`INTEGRATOR_CHOICES`: a registered integrator (see
+        :mod:`napari_skinps.reconstruction.integration`) or ``"auto"`` (:func:`resolve_integrator`, per channel).
+    robust : bool
+        Use the robust PS estimator (for many lights with shadows and highlights) instead of least squares.
+    dark_fraction : float
+        Shadow threshold in [0, 1), a fraction of each pixel's reference brightness; observations at or below it
+        are rejected while at least 3 lights remain. Saturated observations are always rejected. 0 keeps every
+        positive observation (the textbook estimator).
+
+    Raises
+    ------
+    IntegrationError
+        Unknown integrator (the message lists the valid ones).
+    PhotometricStereoError
+        ``dark_fraction`` outside [0, 1).
+    """
+
+    channels: str | tuple[str, ...] = "all"
+    integrator: str = "auto"
+    robust: bool = False
+    dark_fraction: float = DEFAULT_DARK_FRACTION
+
+    def __post_init__(self):
+        if not isinstance(self.channels, str):
+            object.__setattr__(self, "channels", tuple(self.channels))
+        resolve_integrator(self.integrator, None)  # validates the name before any work
+        object.__setattr__(self, "dark_fraction", _check_dark_fraction(self.dark_fraction))
+
+    @property
+    def ps_method(self) -> str:
+        """The :data:`~napari_skinps.reconstruction.photometric_stereo.PS_METHODS` name: "robust" or "lsq"."""
+        return "robust" if self.robust else "lsq"
 
 
 @dataclass(frozen=True, eq=False)
@@ -103,6 +150,7 @@ class Reconstruction:
     parameters: dict
     timings_s: dict
     acquisition: Acquisition
+    settings: ReconstructionSettings | None = None
 
     @property
     def channels(self) -> tuple[str, ...]:
@@ -119,43 +167,40 @@ def resolve_integrator(integrator: str, mask: np.ndarray | None) -> str:
     height near the mask's edge; masked least squares uses only the pixels inside.
     """
     if integrator not in INTEGRATOR_CHOICES:
-        raise ValueError(f"integrator {integrator!r} is unknown; choose one of {list(INTEGRATOR_CHOICES)}")
+        raise IntegrationError(f"integrator {integrator!r} is unknown; choose one of {list(INTEGRATOR_CHOICES)}")
     if integrator != "auto":
         return integrator
     return "lsq" if mask is not None and not mask.all() else "dct"
 
 
-def reconstruct(acq: Acquisition, *, channels="all", integrator: str = "auto", robust: bool = False,
-                dark_fraction: float = DEFAULT_DARK_FRACTION, progress: Progress | None = None) -> Reconstruction:
+def reconstruct(acq: Acquisition, settings: ReconstructionSettings | None = None, *,
+                progress: Progress | None = None, **options) -> Reconstruction:
     """Photometric stereo and normal integration for each requested channel.
 
     Parameters
     ----------
     acq : Acquisition
-    channels : "all", str or sequence of str
-        ``"all"`` = every stored channel; ``"grey"`` is derived from red, green, blue.
-    integrator : {"auto", "fft", "dct", "lsq"}
-        Normal integration method (see :mod:`napari_skinps.reconstruction.integration`); ``"auto"``: :func:`resolve_integrator`
-        per channel (its valid mask).
-    robust : bool
-        Use the robust PS estimator (for many lights with shadows and highlights) instead of least squares.
-    dark_fraction : float
-        Shadow threshold, a fraction of each pixel's reference brightness; observations at or below it are
-        rejected while at least 3 lights remain. Saturated observations are always rejected. 0 keeps every
-        positive observation (the textbook estimator).
+    settings : ReconstructionSettings, optional
+        How to reconstruct; default ``ReconstructionSettings()``.
     progress : callable(message, fraction), optional
+    **options
+        Fields of :class:`ReconstructionSettings` (``channels``, ``integrator``, ``robust``, ``dark_fraction``)
+        replacing those of ``settings``: ``reconstruct(acq, integrator="lsq")`` works without a settings object.
 
     Returns
     -------
     Reconstruction
+        With ``settings`` the settings used.
     """
-    resolve_integrator(integrator, None)  # validate the name before any work
     from ..calibration.file import ensure_calibrated
 
+    # validated before any work; an unknown option is the settings' TypeError ("unexpected keyword argument")
+    settings = dataclasses.replace(ReconstructionSettings() if settings is None else settings, **options)
+
     acq = ensure_calibrated(acq)  # the calibration the acquisition names, applied once (no-op without one)
-    names = acq.resolve_channels(channels)
+    names = acq.resolve_channels(settings.channels)
     report = progress or (lambda msg, frac: None)
-    method = "robust" if robust else "lsq"
+    method = settings.ps_method
     unit = "mm" if acq.pixel_size_mm else "px"
     results: dict[str, ChannelResult] = {}
     t_all = time.perf_counter()
@@ -165,11 +210,11 @@ def reconstruct(acq: Acquisition, *, channels="all", integrator: str = "auto", r
         t0 = time.perf_counter()
         try:
             nmap = photometric_stereo(acq.normalised_stack(ch), acq.light_dirs, mask=acq.mask, method=method,
-                                      saturated=acq.saturated(ch), dark_fraction=dark_fraction, channel=ch)
+                                      saturated=acq.saturated(ch), dark_fraction=settings.dark_fraction, channel=ch)
             if not nmap.mask.any():
                 raise PhotometricStereoError("no pixel has 3 usable lights (images too dark or saturated?)")
             t1 = time.perf_counter()
-            used = resolve_integrator(integrator, nmap.mask)
+            used = resolve_integrator(settings.integrator, nmap.mask)
             report(f"{ch}: integration ({used})", (2 * i + 1) / n_steps)
             p, q = nmap.gradients()
             height = integrate(p, q, method=used, mask=nmap.mask, pixel_size_mm=acq.pixel_size_mm)
@@ -179,10 +224,10 @@ def reconstruct(acq: Acquisition, *, channels="all", integrator: str = "auto", r
         results[ch] = ChannelResult(ch, nmap, height, unit, {"photometric_stereo": t1 - t0, "integration": t2 - t1},
                                     integrator=used)
     report("done", 1.0)
-    params = {"channels": list(names), "integrator": integrator,
+    params = {"channels": list(names), "integrator": settings.integrator,
               "integrators_used": {ch: r.integrator for ch, r in results.items()}, "ps_method": method,
-              "dark_fraction": dark_fraction, "height_unit": unit}
-    return Reconstruction(results, acq.pixel_size_mm, params, {"total": time.perf_counter() - t_all}, acq)
+              "dark_fraction": settings.dark_fraction, "height_unit": unit}
+    return Reconstruction(results, acq.pixel_size_mm, params, {"total": time.perf_counter() - t_all}, acq, settings)
 
 
 def evaluate(rec: Reconstruction) -> dict[str, dict]:

@@ -11,4 +11,7 @@ Modules
     profile      Profile roughness parameters (ISO 4287) evaluated over ISO 4288 sampling lengths, and the ISO ...
     profiles     Height profiles along polylines drawn on a height map, and their ISO 4287 roughness parameters ...
     result       Shared record, error and validators of the roughness modules.
+    settings     How a height map is measured: MeasurementSettings, its choices and MeasurementError.
+    workflow     The measurement stage end to end, Qt-free: what ``skinps measure`` and the "Wrinkles & roughness"
+                 dock both run (source, ROIs, segmentation, filters, exports).
 """

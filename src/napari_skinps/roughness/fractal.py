@@ -9,13 +9,14 @@ cube_counting_dimension    D = -slope of log N(ε) vs log ε (cubes of side ε c
 FractalResult        frozen record: D, fitted scale range (mm), R², slope, the fitted points.
 
 Choosing a method. The power-spectrum method is the accurate one for self-affine (fBm-like) surfaces: on
-spectrally synthesised 512 x 512 fBm of D = 2.2 and 2.5 (Sq 0.05 mm, 0.01 mm pixels) it recovers D within
-±0.04 over seeds 0-5 (``tests/test_fractal.py`` asserts ±0.05). Cube counting is the thesis' method, kept for
-comparability; it is biased low and depends on the height/lateral scaling (heights and pixel size both in mm)
-and on the box range. Measured on the same surfaces (seeds 0-2) with the default boxes (2-32 px):
-D = 2.2 -> 2.12-2.14, D = 2.5 -> 2.22-2.25, D = 2.8 -> 2.34-2.42; rescaling the heights to a range of 4x the
-lateral extent moves these to 2.21-2.23, 2.37-2.39, 2.52-2.53. Compare cube-counting values only between
-surfaces of similar amplitude measured with the same pixel size and box sizes.
+spectrally synthesised 512 x 512 fBm of D = 2.2, 2.5 and 2.8 (Sq 0.05 mm, 0.01 mm pixels) it recovers D within
+-0.013..+0.035 over seeds 0-9 (``tests/test_fractal.py`` asserts ±0.045). Cube counting is the thesis' method,
+kept for comparability; it is biased low and depends on the height/lateral scaling (heights and pixel size both in
+mm) and on the box range. Measured on the same surfaces (seeds 0-9) with the default boxes (2-32 px):
+D = 2.2 -> 2.09-2.14, D = 2.5 -> 2.19-2.26, D = 2.8 -> 2.33-2.42 (the tests bound the bias by 0.15, 0.35, 0.51);
+rescaling the heights to a range of 4x the lateral extent moves these to 2.21-2.23, 2.37-2.39, 2.52-2.53.
+Compare cube-counting values only between surfaces of similar amplitude measured with the same pixel size and
+box sizes.
 
 Both assume a full rectangle: for the power spectrum, invalid pixels are filled with the mean (0 after removal)
 before a Hann window; for cube counting, a box counts if it contains at least one valid pixel.

@@ -2,13 +2,15 @@
 
 Public objects
 --------------
-MeasurementSettings   frozen record: form removal, λs / λc cut-offs (mm), segmentation method + parameters,
-                      parameter families, fractal methods, wrinkle-to-ROI membership rule.
+MeasurementSettings   frozen record of how to measure. It, FORM_CHOICES, SEGMENTATION_CHOICES and MeasurementError
+                      live in :mod:`napari_skinps.roughness.settings` and are re-exported here.
 measure               height map (+ ROIs, optional labels) -> MeasurementReport.
 MeasurementReport     frozen record: one RoiMeasurement per ROI, the per-wrinkle table, labels, settings, metadata.
 RoiMeasurement        frozen record: ROI geometry (mm), ``values`` / ``units`` / ``groups`` of every number.
 FORM_CHOICES          ``"none"``, ``"plane"``, ``"polynomial"`` (F-operator, :func:`napari_skinps.roughness.filters.remove_form`).
+SEGMENTATION_CHOICES  ``"none"`` and the methods of :data:`napari_skinps.wrinkles.segmentation.SEGMENTATION_METHODS`.
 MEMBERSHIP_RULES      wrinkle-to-ROI rules ``"centroid"`` / ``"overlap"`` (from :mod:`napari_skinps.wrinkles.membership`).
+segment_in            wrinkle labels on the valid pixels of an ROI union (shared with the dock's "Detect").
 ROI_QUANTITIES        name -> (group, unit) of the non-ISO per-ROI numbers (area, wrinkles, fractal fits).
 MeasurementError      raised for invalid inputs (a ``ValueError``).
 
@@ -35,9 +37,7 @@ from the map, a missing pixel size.
 
 from __future__ import annotations
 
-import dataclasses
 import math
-import numbers
 import os
 from dataclasses import dataclass, field
 from types import MappingProxyType
@@ -46,21 +46,18 @@ from typing import Mapping
 import numpy as np
 from scipy import fft
 
-from ..errors import SkinpsError
 from .. import __version__
 from .filters import areal_filter, remove_form
 from .fractal import FRACTAL_METHODS, fractal_dimension
 from ..roi import ROI, roi_mask
 from .result import RoughnessError
 from .areal import AREAL_FAMILIES, AREAL_PARAMETERS, areal_parameters
-from ..wrinkles.segmentation import SEGMENTATION_METHODS
 from ..wrinkles.membership import MEMBERSHIP_RULES, label_geometry, wrinkle_roi_numbers
+from .settings import FORM_CHOICES, SEGMENTATION_CHOICES, MeasurementError, MeasurementSettings, opt_positive
 
-__all__ = ["FORM_CHOICES", "MEMBERSHIP_RULES", "ROI_QUANTITIES", "MeasurementError", "MeasurementReport",
-           "MeasurementSettings", "RoiMeasurement", "measure"]
+__all__ = ["FORM_CHOICES", "MEMBERSHIP_RULES", "ROI_QUANTITIES", "SEGMENTATION_CHOICES", "MeasurementError",
+           "MeasurementReport", "MeasurementSettings", "RoiMeasurement", "measure", "segment_in"]
 
-#: F-operator choices; ``"none"`` keeps the heights as they are.
-FORM_CHOICES = ("none", "plane", "polynomial")
 
 #: per-ROI numbers besides the ISO 25178-2 parameters: name -> (group, unit).
 ROI_QUANTITIES = {
@@ -74,113 +71,6 @@ for _m in FRACTAL_METHODS:
                            f"D_{_m}_scale_min": ("fractal", "mm"), f"D_{_m}_scale_max": ("fractal", "mm")})
 
 _MIN_VALID = 16  # fewer valid pixels cannot give slopes, ACF or a material-ratio curve worth reporting
-
-
-class MeasurementError(SkinpsError, ValueError):
-    """Invalid input to :func:`measure`; the message names the argument / ROI and the problem."""
-
-
-def _opt_positive(name, v):
-    if v is None:
-        return None
-    if isinstance(v, bool) or not isinstance(v, numbers.Real) or not math.isfinite(v) or v <= 0:
-        raise MeasurementError(f"{name} must be a positive number of mm or None, got {v!r}")
-    return float(v)
-
-
-@dataclass(frozen=True)
-class MeasurementSettings:
-    """How :func:`measure` turns a height map into numbers.
-
-    Parameters
-    ----------
-    form : {"none", "plane", "polynomial"}
-        F-operator fitted per ROI (default ``"plane"``).
-    form_degree : int
-        Total degree for ``form="polynomial"`` (1..6, default 2).
-    short_cutoff_mm : float or None
-        λs (S-filter nesting index, mm): Gaussian low-pass removing wavelengths shorter than λs (noise).
-    cutoff_mm : float or None
-        λc (L-filter nesting index, mm): Gaussian high-pass removing wavelengths longer than λc (form, waviness).
-        Must not exceed the shorter side of any ROI.
-    segmentation : str
-        ``"none"`` or a method of :data:`napari_skinps.wrinkles.segmentation.SEGMENTATION_METHODS` (default "watershed").
-    segmentation_params : SegmentationParams or dict or None
-        Parameters of the segmentation (mm); ``None`` = its defaults.
-    families : tuple of str or None
-        Areal parameter families (:data:`napari_skinps.roughness.areal.AREAL_FAMILIES`); ``None`` = all.
-    fractal_methods : tuple of str
-        Fractal estimators (:data:`napari_skinps.roughness.fractal.FRACTAL_METHODS`); ``()`` = none.
-    membership : {"centroid", "overlap"}
-        Wrinkle-to-ROI rule (:data:`MEMBERSHIP_RULES`, module docstring).
-    wrinkle_reference_cutoff_mm : float or None
-        Cut-off of the reference surface for wrinkle depths; ``None`` = the default of
-        :func:`napari_skinps.wrinkles.metrics.measure_wrinkles` (2.5 mm: closer-fitting than the segmentation's 5 mm
-        high-pass, whose wider reference made depths up to 6 % too deep on rendered skin).
-
-    Raises
-    ------
-    MeasurementError
-        Any invalid value (names the field and lists the valid choices).
-    """
-
-    form: str = "plane"
-    form_degree: int = 2
-    short_cutoff_mm: float | None = None
-    cutoff_mm: float | None = None
-    segmentation: str = "watershed"
-    segmentation_params: object = None
-    families: tuple | None = None
-    fractal_methods: tuple = tuple(FRACTAL_METHODS)
-    membership: str = "centroid"
-    wrinkle_reference_cutoff_mm: float | None = None
-
-    def __post_init__(self):
-        if self.form not in FORM_CHOICES:
-            raise MeasurementError(f"form must be one of {', '.join(FORM_CHOICES)}, got {self.form!r}")
-        d = self.form_degree
-        if isinstance(d, bool) or not isinstance(d, numbers.Integral) or not 1 <= d <= 6:
-            raise MeasurementError(f"form_degree must be an integer in 1..6, got {d!r}")
-        ls = _opt_positive("short_cutoff_mm (λs)", self.short_cutoff_mm)
-        lc = _opt_positive("cutoff_mm (λc)", self.cutoff_mm)
-        _opt_positive("wrinkle_reference_cutoff_mm", self.wrinkle_reference_cutoff_mm)
-        if ls is not None and lc is not None and not ls < lc:
-            raise MeasurementError(f"short_cutoff_mm (λs = {ls} mm) must be smaller than cutoff_mm (λc = {lc} mm)")
-        methods = ("none", *SEGMENTATION_METHODS)
-        if self.segmentation not in methods:
-            raise MeasurementError(f"segmentation must be one of {', '.join(methods)}, got {self.segmentation!r}")
-        if self.families is not None:
-            fams = tuple(self.families)
-            bad = [f for f in fams if f not in AREAL_FAMILIES]
-            if bad or not fams:
-                raise MeasurementError(f"families {list(fams)!r} invalid; choose from {', '.join(AREAL_FAMILIES)}")
-            object.__setattr__(self, "families", fams)
-        fm = tuple(self.fractal_methods)
-        bad = [m for m in fm if m not in FRACTAL_METHODS]
-        if bad:
-            raise MeasurementError(f"unknown fractal method(s) {bad}; valid: {', '.join(FRACTAL_METHODS)}")
-        object.__setattr__(self, "fractal_methods", fm)
-        if self.membership not in MEMBERSHIP_RULES:
-            raise MeasurementError(f"membership must be one of {', '.join(MEMBERSHIP_RULES)}, "
-                                   f"got {self.membership!r}")
-        p = self.segmentation_params
-        if p is not None and not isinstance(p, dict) and not dataclasses.is_dataclass(p):
-            raise MeasurementError(f"segmentation_params must be a SegmentationParams, a dict or None, "
-                                   f"got {type(p).__name__}")
-
-    def to_dict(self) -> dict:
-        """JSON-ready description, with the filter terminology of ISO 25178-3."""
-        p = self.segmentation_params
-        params = dataclasses.asdict(p) if dataclasses.is_dataclass(p) else (dict(p) if p else None)
-        surface = {(True, True): "S-L (band-pass λs-λc)", (False, True): "S-L (high-pass λc, no S-filter)",
-                   (True, False): "S-F (low-pass λs)", (False, False): "F (form removed only)"}
-        return {"form": self.form, "form_degree": self.form_degree if self.form == "polynomial" else None,
-                "S_filter_short_cutoff_mm": self.short_cutoff_mm, "L_filter_cutoff_mm": self.cutoff_mm,
-                "surface": surface[(self.short_cutoff_mm is not None, self.cutoff_mm is not None)],
-                "filter": "ISO 16610-61 areal Gaussian, masked normalised convolution",
-                "segmentation": self.segmentation, "segmentation_params": params,
-                "families": list(self.families or AREAL_FAMILIES), "fractal_methods": list(self.fractal_methods),
-                "membership": self.membership, "wrinkle_reference_cutoff_mm": self.wrinkle_reference_cutoff_mm}
 
 
 @dataclass(frozen=True, eq=False)
@@ -277,7 +167,7 @@ def _check_inputs(height_mm, pixel_size_mm, mask, labels):
     if pixel_size_mm is None:
         raise MeasurementError("pixel_size_mm is missing: the map's pixel size (mm) is needed for every "
                                "parameter; pass pixel_size_mm= (CLI: --pixel-size-mm)")
-    dx = _opt_positive("pixel_size_mm", pixel_size_mm)
+    dx = opt_positive("pixel_size_mm", pixel_size_mm)
     z = np.asarray(height_mm)
     if z.ndim != 2 or min(z.shape) < 2 or not np.issubdtype(z.dtype, np.number) or np.iscomplexobj(z):
         raise MeasurementError(f"height_mm must be a real (H, W) array with H, W >= 2, got shape {z.shape}, "
@@ -339,13 +229,15 @@ def _fractal_values(sl, ok, dx, methods, name):
     return values, warns
 
 
-def _segment(z, valid, union, dx, settings):
+def segment_in(z, valid, union, dx, settings, *, seeds=None):
+    """Wrinkle labels of ``settings.segmentation`` on the valid pixels inside ``union`` (what :func:`measure` and
+    :func:`napari_skinps.roughness.workflow.detect_wrinkles` run)."""
     from ..wrinkles.segmentation import SegmentationParams, segment_wrinkles
 
     p = settings.segmentation_params
     params = SegmentationParams(**p) if isinstance(p, dict) else p
     return segment_wrinkles(np.where(valid, z, np.nan), pixel_size_mm=dx, method=settings.segmentation,
-                            params=params, mask=valid & union)
+                            params=params, mask=valid & union, seeds=seeds)
 
 
 def _wrinkle_table(z, valid, labels, dx, settings):
@@ -456,7 +348,7 @@ def measure(height_mm, *, pixel_size_mm: float, rois=None, labels=None,
     if labels is None and settings.segmentation != "none":
         source = settings.segmentation
         union = np.logical_or.reduce([rm.mask for rm, _ in masks])
-        labels = _segment(z, valid, union, dx, settings)
+        labels = segment_in(z, valid, union, dx, settings)
     table, units = ({}, {}) if labels is None else _wrinkle_table(z, valid, labels, dx, settings)
     table["label"] = np.asarray(table.get("label", []), dtype=np.int64)
     units["label"] = "1"

@@ -4,6 +4,7 @@ Modules
 -------
 ::
 
+    errors               SyntheticError (a ValueError) and SyntheticTypeError raised by the modules below.
     light_transport      Light-transport building blocks of the synthetic renderer (Qt-free, vectorised).
     rendering            Deterministic synthetic renderer of skin height fields under distant lights (Qt-free, vectorised).
     rendering_polarised  Renders with linear polarisers on the LEDs and an analyser on the camera (parallel and crossed).

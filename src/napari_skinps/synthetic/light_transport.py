@@ -57,6 +57,8 @@ from dataclasses import dataclass, field
 import numpy as np
 import scipy.fft
 
+from .errors import SyntheticError
+
 __all__ = [
     "PENETRATION_DEPTH_MM",
     "SUBSURFACE_FRACTION",
@@ -101,11 +103,11 @@ class InterreflectionParams:
 
     def __post_init__(self):
         if int(self.bounces) < 1:
-            raise ValueError(f"bounces must be >= 1, got {self.bounces}")
+            raise SyntheticError(f"bounces must be >= 1, got {self.bounces}")
         if not self.radius_mm > 0:
-            raise ValueError(f"radius_mm must be > 0, got {self.radius_mm}")
+            raise SyntheticError(f"radius_mm must be > 0, got {self.radius_mm}")
         if self.n_directions not in _DIRECTION_BASES:
-            raise ValueError(f"n_directions must be one of {sorted(_DIRECTION_BASES)}, got {self.n_directions}")
+            raise SyntheticError(f"n_directions must be one of {sorted(_DIRECTION_BASES)}, got {self.n_directions}")
 
 
 @dataclass(frozen=True)
@@ -136,24 +138,24 @@ class SubsurfaceParams:
 
     def __post_init__(self):
         if not self.scale >= 0:
-            raise ValueError(f"scale must be >= 0, got {self.scale}")
+            raise SyntheticError(f"scale must be >= 0, got {self.scale}")
         if isinstance(self.fraction, dict):
             unknown = sorted(set(self.fraction) - {"red", "green", "blue", "white"})
             if unknown:
-                raise ValueError(f"fraction dict keys must be red, green, blue (and white); unknown {unknown}")
+                raise SyntheticError(f"fraction dict keys must be red, green, blue (and white); unknown {unknown}")
             missing = [c for c in ("red", "green", "blue") if c not in self.fraction]
             if missing:
-                raise ValueError(f"fraction dict must give red, green and blue, missing {missing}: "
+                raise SyntheticError(f"fraction dict must give red, green and blue, missing {missing}: "
                                  f"{self.fraction}")
             bad = {c: f for c, f in self.fraction.items()
                    if isinstance(f, bool) or not isinstance(f, (int, float, np.floating)) or not 0 <= f <= 1}
             if bad:
-                raise ValueError(f"fraction values must be in [0, 1], got {bad}")
+                raise SyntheticError(f"fraction values must be in [0, 1], got {bad}")
         elif isinstance(self.fraction, bool) or not isinstance(self.fraction, (int, float, np.floating)) \
                 or not 0 <= self.fraction <= 1:
-            raise ValueError(f"fraction must be in [0, 1] or a dict {{channel: fraction}}, got {self.fraction!r}")
+            raise SyntheticError(f"fraction must be in [0, 1] or a dict {{channel: fraction}}, got {self.fraction!r}")
         if not self.truncate > 0:
-            raise ValueError("truncate must be > 0")
+            raise SyntheticError("truncate must be > 0")
 
     def fraction_for(self, channel: str) -> float:
         """Spread fraction of ``channel``: the scalar, or the dict's value (white: mean of red, green, blue
@@ -164,7 +166,7 @@ class SubsurfaceParams:
         if channel == "white" and "white" not in f:
             return float(np.mean([f["red"], f["green"], f["blue"]]))
         if channel not in f:
-            raise ValueError(f"no subsurface fraction for channel {channel!r} in {f}")
+            raise SyntheticError(f"no subsurface fraction for channel {channel!r} in {f}")
         return float(f[channel])
 
     def depth_mm(self, channel: str) -> float:
@@ -326,9 +328,9 @@ def interreflection_irradiance(height_mm, exitance, *, pixel_size_mm: float, rad
     H, W = h.shape
     M = b.shape[0]
     if b.shape[1:] != (H, W):
-        raise ValueError(f"exitance must be (M, {H}, {W}) or ({H}, {W}), got {b.shape}")
+        raise SyntheticError(f"exitance must be (M, {H}, {W}) or ({H}, {W}), got {b.shape}")
     if n_directions not in _DIRECTION_BASES:
-        raise ValueError(f"n_directions must be one of {sorted(_DIRECTION_BASES)}, got {n_directions}")
+        raise SyntheticError(f"n_directions must be one of {sorted(_DIRECTION_BASES)}, got {n_directions}")
     ps = float(pixel_size_mm)
     p, q = (a.astype(np.float32) for a in _gradients(h.astype(np.float64), ps))
     inv_norm = (1.0 / np.sqrt(1.0 + p * p + q * q)).astype(np.float32)

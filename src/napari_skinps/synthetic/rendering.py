@@ -2,7 +2,7 @@
 
 Camera: orthographic, looking down −z (view direction ``(0, 0, 1)``), one pixel = ``pixel_size_mm`` on the
 skin. Lights: distant, directions ``(K, 3)`` toward the light. Image values are the radiance relative to a
-white Lambertian surface facing the light (see :mod:`napari_skinps.reflectance.core`), times the light intensity;
+white Lambertian surface facing the light (see :mod:`napari_skinps.reflectance.registry`), times the light intensity;
 integer outputs scale that by the exposure and the bit depth.
 
 Image formation, per light ``k`` and channel ``c`` (albedo ρ_c, penetration depth δ_c)::
@@ -53,6 +53,7 @@ import numpy as np
 
 from .. import __version__
 from ..acquisition import CHANNELS, Acquisition, AcquisitionMetadata, GroundTruth
+from .errors import SyntheticError, SyntheticTypeError
 from .light_transport import (PENETRATION_DEPTH_MM, SUBSURFACE_FRACTION, InterreflectionParams, SubsurfaceParams,
                               _gradients, cast_shadows, interreflection_irradiance, subsurface_kernel, subsurface_scatter)
 from ..reflectance import TorranceSparrowParams, torrance_sparrow
@@ -107,7 +108,7 @@ class NoiseParams:
 
     def __post_init__(self):
         if not self.full_well_e > 0 or not self.read_noise_e >= 0:
-            raise ValueError("full_well_e must be > 0 and read_noise_e >= 0")
+            raise SyntheticError("full_well_e must be > 0 and read_noise_e >= 0")
 
 
 # ----------------------------------------------------------------------------------- geometry
@@ -163,7 +164,7 @@ def _effect(value, params_type):
         return params_type()
     if isinstance(value, params_type):
         return value
-    raise TypeError(f"expected bool or {params_type.__name__}, got {type(value).__name__}")
+    raise SyntheticTypeError(f"expected bool or {params_type.__name__}, got {type(value).__name__}")
 
 
 def _describe(value):
@@ -225,7 +226,7 @@ def render_height_field(height_mm, *, pixel_size_mm: float, light_dirs, albedo: 
         Effect switches; ``True`` uses the default
         :class:`~napari_skinps.synthetic.light_transport.InterreflectionParams`,
         :class:`~napari_skinps.synthetic.light_transport.SubsurfaceParams`,
-        :class:`~napari_skinps.reflectance.core.TorranceSparrowParams`, :class:`NoiseParams`.
+        :class:`~napari_skinps.reflectance.TorranceSparrowParams`, :class:`NoiseParams`.
     bit_depth : {8, 16, None}
         Integer camera counts, or None for float32 linear values (not clipped).
     exposure : float or dict
@@ -247,18 +248,18 @@ def render_height_field(height_mm, *, pixel_size_mm: float, light_dirs, albedo: 
     """
     h = np.asarray(height_mm, dtype=np.float32)
     if h.ndim != 2 or min(h.shape) < 2 or not np.all(np.isfinite(h)):
-        raise ValueError(f"height_mm must be a finite (H, W) array, got shape {h.shape}")
+        raise SyntheticError(f"height_mm must be a finite (H, W) array, got shape {h.shape}")
     H, W = h.shape
     ps = float(pixel_size_mm)
     if not np.isfinite(ps) or ps <= 0:
-        raise ValueError(f"pixel_size_mm must be > 0, got {pixel_size_mm}")
+        raise SyntheticError(f"pixel_size_mm must be > 0, got {pixel_size_mm}")
     dirs = np.atleast_2d(np.asarray(light_dirs, dtype=np.float64))
     if dirs.ndim != 2 or dirs.shape[1] != 3 or np.any(np.linalg.norm(dirs, axis=1) < 1e-12):
-        raise ValueError(f"light_dirs must be (K, 3) non-zero vectors, got shape {np.shape(light_dirs)}")
+        raise SyntheticError(f"light_dirs must be (K, 3) non-zero vectors, got shape {np.shape(light_dirs)}")
     dirs = dirs / np.linalg.norm(dirs, axis=1, keepdims=True)
     K = len(dirs)
     if bit_depth not in (8, 16, None):
-        raise ValueError(f"bit_depth must be 8, 16 or None, got {bit_depth}")
+        raise SyntheticError(f"bit_depth must be 8, 16 or None, got {bit_depth}")
 
     alb_in = dict(DEFAULT_ALBEDO if albedo is None else albedo)
     if channels is None:
@@ -267,25 +268,25 @@ def render_height_field(height_mm, *, pixel_size_mm: float, light_dirs, albedo: 
     alb = {}
     for ch in channels:
         if ch not in CHANNELS:
-            raise ValueError(f"unknown channel {ch!r}; valid: {CHANNELS}")
+            raise SyntheticError(f"unknown channel {ch!r}; valid: {CHANNELS}")
         if ch in alb_in:
             a = alb_in[ch]
         elif ch == "white" and any(c in alb_in for c in ("red", "green", "blue")):
             given = [np.asarray(alb_in[c], np.float64) for c in ("red", "green", "blue") if c in alb_in]
             a = sum(given) / len(given)
         else:
-            raise ValueError(f"no albedo for channel {ch!r}")
+            raise SyntheticError(f"no albedo for channel {ch!r}")
         a = np.asarray(a, dtype=np.float32)
         if a.ndim not in (0, 2) or (a.ndim == 2 and a.shape != (H, W)):
-            raise ValueError(f"albedo[{ch!r}] must be a scalar or ({H}, {W}), got shape {a.shape}")
+            raise SyntheticError(f"albedo[{ch!r}] must be a scalar or ({H}, {W}), got shape {a.shape}")
         if np.any(a < 0) or np.any(a > 1) or not np.all(np.isfinite(a)):
-            raise ValueError(f"albedo[{ch!r}] must be in [0, 1]")
+            raise SyntheticError(f"albedo[{ch!r}] must be in [0, 1]")
         alb[ch] = a
     C = len(channels)
     ex = exposure if isinstance(exposure, dict) else {ch: exposure for ch in channels}
     ex = {ch: float(ex[ch]) for ch in channels}
     if any(not np.isfinite(v) or v <= 0 for v in ex.values()):
-        raise ValueError("exposure must be > 0")
+        raise SyntheticError("exposure must be > 0")
     li = np.ones((K, C)) if light_intensities is None else np.asarray(light_intensities, dtype=np.float64)
     li = np.broadcast_to(li.reshape((K, 1)) if li.shape == (K,) else li, (K, C)).astype(np.float64)
     ir = _effect(interreflection, InterreflectionParams)

@@ -23,6 +23,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .errors import SyntheticError
+
 __all__ = ["SkinSurface", "SkinSurfaceParams", "skin_height_field"]
 
 _FWHM_TO_SIGMA = 1.0 / (2.0 * np.sqrt(2.0 * np.log(2.0)))
@@ -80,27 +82,27 @@ class SkinSurfaceParams:
         for name in ("primary_depth_mm", "secondary_depth_mm", "wrinkle_depth_mm", "wrinkle_width_mm"):
             lo, hi = getattr(self, name)
             if not 0 <= lo <= hi:
-                raise ValueError(f"{name} must be (lo, hi) with 0 <= lo <= hi, got {(lo, hi)}")
+                raise SyntheticError(f"{name} must be (lo, hi) with 0 <= lo <= hi, got {(lo, hi)}")
         lo, hi = self.wrinkle_depth_mm
         if lo < 0.02 or hi > 0.3:
-            raise ValueError(f"wrinkle_depth_mm {self.wrinkle_depth_mm} must lie within (0.02, 0.3) mm")
+            raise SyntheticError(f"wrinkle_depth_mm {self.wrinkle_depth_mm} must lie within (0.02, 0.3) mm")
         lo, hi = self.wrinkle_width_mm
         if lo < 0.2 or hi > 1.0:
-            raise ValueError(f"wrinkle_width_mm {self.wrinkle_width_mm} must lie within (0.2, 1.0) mm")
+            raise SyntheticError(f"wrinkle_width_mm {self.wrinkle_width_mm} must lie within (0.2, 1.0) mm")
         for name in ("primary_spacing_mm", "secondary_spacing_mm", "primary_width_mm",
                      "secondary_width_mm", "wrinkle_spacing_mm"):
             if not getattr(self, name) > 0:
-                raise ValueError(f"{name} must be > 0")
+                raise SyntheticError(f"{name} must be > 0")
         if self.anisotropy < 1:
-            raise ValueError(f"anisotropy must be >= 1, got {self.anisotropy}")
+            raise SyntheticError(f"anisotropy must be >= 1, got {self.anisotropy}")
         if not 0 <= self.jitter <= 0.45:
-            raise ValueError(f"jitter must be in [0, 0.45], got {self.jitter}")
+            raise SyntheticError(f"jitter must be in [0, 0.45], got {self.jitter}")
         if self.wrinkle_profile not in ("gaussian", "v"):
-            raise ValueError(f"wrinkle_profile must be 'gaussian' or 'v', got {self.wrinkle_profile!r}")
+            raise SyntheticError(f"wrinkle_profile must be 'gaussian' or 'v', got {self.wrinkle_profile!r}")
         if self.n_wrinkles is not None and self.n_wrinkles < 0:
-            raise ValueError("n_wrinkles must be >= 0")
+            raise SyntheticError("n_wrinkles must be >= 0")
         if min(self.form_radius_mm) <= 0:
-            raise ValueError("form_radius_mm must be > 0 (np.inf for flat)")
+            raise SyntheticError("form_radius_mm must be > 0 (np.inf for flat)")
 
 
 @dataclass(frozen=True, eq=False)
@@ -325,10 +327,10 @@ def skin_height_field(shape: tuple[int, int], *, pixel_size_mm: float, seed: int
     """
     h, w = (int(s) for s in shape)
     if h < 2 or w < 2:
-        raise ValueError(f"shape must be at least (2, 2), got {shape}")
+        raise SyntheticError(f"shape must be at least (2, 2), got {shape}")
     ps = float(pixel_size_mm)
     if not np.isfinite(ps) or ps <= 0:
-        raise ValueError(f"pixel_size_mm must be finite and > 0, got {pixel_size_mm}")
+        raise SyntheticError(f"pixel_size_mm must be finite and > 0, got {pixel_size_mm}")
     p = dataclasses.replace(params or SkinSurfaceParams(), **overrides)
     seed = int(seed)
     uu = (np.arange(w) + 0.5) * ps

@@ -1,13 +1,15 @@
 """Files of the reference validation: reference heights, marker files, study manifests, output folders.
 
+The runs themselves (one folder, a study) are in :mod:`napari_skinps.validation.workflow`.
+
 Public objects
 --------------
 read_reference            a reference height map + pixel size (float32 TIFF from ``io.write_height_tiff``, X3P).
 read_markers              marker pairs from a CSV file (``ref_row_mm, ref_col_mm, our_row_mm, our_col_mm``).
 read_manifest             a study manifest (``subject_id, group, recon_dir, reference`` + optional columns).
+reference_scale           the reference's pixel size: the override if given, else the file's (the one rule).
 StudyEntry                one manifest row.
-validate_folder           one reconstruction folder against one reference (what ``skinps validate`` runs).
-run_study                 every subject of a manifest → :class:`~napari_skinps.validation.reference.ValidationTable`.
+check_output_dir          refuse an output folder that would lose data (before the work).
 write_subject_validation  table CSV + Markdown + error-map TIFFs + registration JSON, atomically.
 write_study               per-subject CSV, summary CSV, Markdown tables, registrations JSON, atomically.
 """
@@ -21,10 +23,10 @@ from pathlib import Path
 import numpy as np
 
 from ..io.jsonio import json_text
-from .reference import SubjectValidation, ValidationTable, validate_against_reference
+from .reference import SubjectValidation, ValidationTable
 from .metrics import ValidationError
 
-__all__ = ["StudyEntry", "check_output_dir", "read_manifest", "read_markers", "read_reference", "run_study", "validate_folder",
+__all__ = ["StudyEntry", "check_output_dir", "read_manifest", "read_markers", "read_reference", "reference_scale",
            "write_study", "write_subject_validation"]
 
 MANIFEST_COLUMNS = ("subject_id", "group", "recon_dir", "reference")
@@ -67,14 +69,24 @@ def read_reference(path, *, pixel_size_mm: float | None = None) -> tuple[np.ndar
         h, px = np.load(path), None
     else:
         raise ValidationError(f"{path}: unknown reference format {suffix!r}; use a height .tif, .x3p or .npy")
-    px = pixel_size_mm if pixel_size_mm is not None else px
-    if px is None:
-        raise ValidationError(f"{path}: the reference has no pixel size; pass it (--reference-pixel-size MM; in a "
-                              "validate --study manifest, a reference_pixel_size_mm column)")
+    px = reference_scale(px, pixel_size_mm, source=str(path))
     h = np.asarray(h, dtype=np.float32)
     if h.ndim != 2:
         raise ValidationError(f"{path}: a reference must be a (H, W) height map, got shape {h.shape}")
-    return h, float(px)
+    return h, px
+
+
+def reference_scale(file_pixel_size_mm: float | None, override_mm: float | None, *, source: str = "reference"):
+    """The reference's pixel size (mm): ``override_mm`` when given, else the file's; neither -> ValidationError.
+
+    The one scale rule of the validation (``skinps validate``, the Validation dock, study manifests).
+    """
+    px = override_mm if override_mm is not None else file_pixel_size_mm
+    if px is None:
+        raise ValidationError(f"{source}: the reference has no pixel size; pass it (--reference-pixel-size-mm MM; "
+                              "in the dock, 'reference px'; in a validate --study manifest, a "
+                              "reference_pixel_size_mm column)")
+    return float(px)
 
 
 def read_markers(path) -> tuple[np.ndarray, np.ndarray]:
@@ -141,88 +153,6 @@ def read_manifest(path) -> list[StudyEntry]:
             corrected={k[len(CORRECTED_PREFIX):]: resolve(v) for k, v in r.items()
                        if k and k.startswith(CORRECTED_PREFIX) and (v or "").strip()}))
     return out
-
-
-def _corrected_height(name: str, path: Path, shape) -> np.ndarray:
-    from ..io.native import read_height_tiff
-
-    if path.is_dir():  # a `skinps correct` output folder
-        path = path / "height_corrected.tif"
-    if not path.is_file():
-        raise FileNotFoundError(f"{path}: no corrected height {name!r} there")
-    h, _px, _unit = read_height_tiff(path)
-    if h.shape != tuple(shape):
-        raise ValidationError(f"{path}: corrected height {name!r} is {h.shape}, the reconstruction is {tuple(shape)}")
-    return h
-
-
-def validate_folder(recon_dir, reference, *, reference_pixel_size_mm: float | None = None, channels=None,
-                    corrected: dict | None = None, include_ps: bool = True, markers=None, subject_id: str = "",
-                    group: str = "", progress=None, **register_options) -> SubjectValidation:
-    """Validate one reconstruction folder against one reference file.
-
-    Parameters
-    ----------
-    recon_dir : path-like
-        A reconstruction output folder (:func:`napari_skinps.io.results.read_reconstruction`).
-    reference : path-like
-        Reference height file (:func:`read_reference`).
-    reference_pixel_size_mm : float, optional
-        Supplies or overrides the reference's pixel size, mm.
-    channels : sequence of str, optional
-        PS channels to compare (default: all in the folder).
-    corrected : dict of str to path-like, optional
-        ``{method: height TIFF or a ``skinps correct`` output folder}`` corrected heights on our grid (compared
-        as channel ``"corrected"``).
-    include_ps : bool
-        Compare the PS channel heights (method ``"ps"``).
-    markers : path-like or (ref, ours) pair, optional
-        A marker CSV (:func:`read_markers`) or the arrays; selects the marker coarse registration.
-    subject_id, group : str
-        Row labels (default subject: the folder's metadata subject ID, else its name).
-    **register_options
-        Passed to :func:`~napari_skinps.validation.registration.register`.
-    """
-    from ..io.results import read_reconstruction
-
-    rec = read_reconstruction(recon_dir, channels=channels)
-    if rec.pixel_size_mm is None:
-        raise ValidationError(f"{recon_dir}: the reconstruction has no pixel size; validation works in mm")
-    ref, rps = read_reference(reference, pixel_size_mm=reference_pixel_size_mm)
-    heights = {"ps": dict(rec.heights)} if include_ps else {}
-    for name, path in (corrected or {}).items():
-        heights[name] = {CORRECTED_CHANNEL: _corrected_height(name, Path(path), rec.shape)}
-    if not heights:
-        raise ValidationError("nothing to validate: include the PS heights or pass corrected heights")
-    if markers is not None and not isinstance(markers, tuple):
-        markers = read_markers(markers)
-    register_on = ("ps", "red") if include_ps and "red" in rec.heights else None
-    return validate_against_reference(
-        heights, ref, pixel_size_mm=rec.pixel_size_mm, reference_pixel_size_mm=rps, register_on=register_on,
-        subject_id=subject_id or rec.metadata.subject_id or Path(recon_dir).name, group=group, progress=progress,
-        markers=markers, **register_options)
-
-
-def run_study(manifest, *, channels=None, progress=None, **register_options):
-    """Validate every subject of a manifest: ``(ValidationTable, [SubjectValidation, ...])``.
-
-    A subject whose registration does not converge raises (its ID in the message): no table is built on it.
-    """
-    from .registration import RegistrationError
-
-    entries = read_manifest(manifest)
-    results = []
-    for i, e in enumerate(entries):
-        if progress is not None:
-            progress(f"subject {e.subject_id} ({i + 1}/{len(entries)})", i / len(entries))
-        try:
-            results.append(validate_folder(
-                e.recon_dir, e.reference, reference_pixel_size_mm=e.reference_pixel_size_mm, channels=channels,
-                corrected=e.corrected, markers=e.markers, subject_id=e.subject_id, group=e.group,
-                **register_options))
-        except (RegistrationError, ValidationError) as exc:
-            raise type(exc)(f"subject {e.subject_id}: {exc}") from None
-    return ValidationTable(tuple(r for res in results for r in res.rows())), results
 
 
 #: What a validate output folder holds: only such a folder is ever replaced (with ``overwrite``).

@@ -2,7 +2,7 @@
 
 Example::
 
-    skinps capture --simulate --subject-id S017 --site forehead -o S017_forehead
+    skinps capture --simulate --subject-id S017 --body-site forehead -o S017_forehead
     skinps capture --port /dev/ttyACM0 --camera opencv:0 --subject-id S017 --exposure red=6000 green=8000 \\
                    blue=10000 --calibration rig.json -o S017_forehead.skinps.tif
     skinps capture --port /dev/ttyACM0 --polarised --analyser motor --subject-id S017 -o S017_pol
@@ -11,6 +11,10 @@ Example::
 default; ``motor`` requires one and fails before any frame otherwise), else asks the operator to turn it
 (``manual`` always asks). The simulated rig (``--simulate``) has a motorised analyser.
 
+The subject ID must be a pseudonymous code (:data:`~napari_skinps.acquisition.SUBJECT_ID_RULE`, checked by
+:class:`~napari_skinps.acquisition.AcquisitionMetadata` before the rig is opened). ``--site`` is the old spelling
+of ``--body-site`` (accepted, not listed).
+
 On a fault or Ctrl-C the frames taken are kept as ``<name>.incomplete.skinps.tif`` (never as the output, never
 over an existing file); the command says where and exits 1 (130 for Ctrl-C).
 """
@@ -18,11 +22,10 @@ over an existing file); the command says where and exits 1 (130 for Ctrl-C).
 from __future__ import annotations
 
 import argparse
-import re
 import sys
 from pathlib import Path
 
-_ID = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_.-]{0,31}$")
+from ..main import quiet_parent
 
 
 def _exposure(text: str) -> tuple[str, int]:
@@ -39,17 +42,24 @@ def _exposure(text: str) -> tuple[str, int]:
 
 
 def add_parser(subparsers) -> None:
+    from ...hardware.camera import camera_backends
+    from ...hardware.sequence import ANALYSER_MODES
+
     p = subparsers.add_parser("capture", help="capture an acquisition with the LED rig (or --simulate)",
+                              parents=[quiet_parent()],
                               description="4 LEDs × red, green, blue (+ white, × polariser states): set the LED, "
                                           "expose with the colour's time, grab, check, save atomically.")
     where = p.add_mutually_exclusive_group(required=True)
     where.add_argument("--port", help="LED controller serial port (/dev/ttyACM0, COM3, a pyserial URL) or "
                                       "'auto' to probe every port")
     where.add_argument("--simulate", action="store_true", help="the simulated rig (controller and camera)")
-    p.add_argument("--camera", default=None, help="sim (default with --simulate), opencv:<index|path> (default "
-                                                 "opencv:0), replay:<folder|file.skinps.tif>, <backend>:<device>")
+    p.add_argument("--camera", default=None, type=_camera,
+                   help="sim (default with --simulate), opencv:<index|path> (default opencv:0), "
+                        "replay:<folder|file.skinps.tif>, <backend>:<device>; backends: "
+                        + ", ".join(camera_backends()))
     p.add_argument("--subject-id", required=True, help="pseudonymous subject ID such as S017 (never a name)")
-    p.add_argument("--site", default="", help="body site, e.g. forehead")
+    p.add_argument("--body-site", default="", help="body site, e.g. forehead")
+    p.add_argument("--site", dest="body_site", help=argparse.SUPPRESS)  # the old spelling (README examples)
     p.add_argument("--exposure", nargs="+", type=_exposure, default=[], metavar="COLOUR=US",
                    help="exposure per colour in µs (default: the calibration's, else red=6000 green=8000 "
                         "blue=10000 white=3000)")
@@ -57,7 +67,7 @@ def add_parser(subparsers) -> None:
     p.add_argument("--polarised", action="store_true", help="capture twice: analyser parallel, then crossed "
                                                            "(turned by the controller's motor if fitted, else "
                                                            "you are asked to turn it; see --analyser)")
-    p.add_argument("--analyser", choices=("auto", "motor", "manual"), default="auto",
+    p.add_argument("--analyser", choices=ANALYSER_MODES, default="auto",
                    help="with --polarised: auto = the motorised analyser if the controller has one, else ask; "
                         "motor = require it (error before any frame without one); manual = always ask")
     p.add_argument("--calibration", type=Path, help="rig calibration .json (skinps calibrate): lights, exposures, "
@@ -67,7 +77,17 @@ def add_parser(subparsers) -> None:
     p.add_argument("--size", type=int, default=256, help="simulated rig: image side in px (default 256)")
     p.add_argument("--seed", type=int, default=0, help="simulated rig: surface seed")
     p.add_argument("-o", "--output", type=Path, required=True, help="output .skinps.tif (must not exist)")
-    p.add_argument("-q", "--quiet", action="store_true", help="no progress lines")
+
+
+def _camera(text: str) -> str:
+    """``--camera``: a spec :func:`~napari_skinps.hardware.rig.parse_camera_spec` accepts (a usage error else)."""
+    from ...hardware.rig import parse_camera_spec
+
+    try:
+        parse_camera_spec(text)
+    except ValueError as exc:
+        raise argparse.ArgumentTypeError(str(exc)) from None
+    return text
 
 
 def _polariser_prompt(camera):
@@ -87,26 +107,23 @@ def _polariser_prompt(camera):
 
 
 def run(args) -> int:
-    from ...acquisition import AcquisitionMetadata
-    from ...hardware.capture_records import DEFAULT_EXPOSURES_US, CaptureError, CapturePlan
+    from ...acquisition import CHANNELS
+    from ...errors import UsageError
+    from ...hardware.capture_records import DEFAULT_EXPOSURES_US, CaptureError, CapturePlan, capture_metadata
     from ...hardware.rig import SIMULATOR, open_rig
-    from ...hardware.sequence import output_path_for
+    from ...hardware.sequence import check_capture_output
     from ...synthetic.rendering import SkinSampleSettings
 
-    if not _ID.match(args.subject_id):
-        raise ValueError(f"--subject-id must be a pseudonymous code of letters, digits, '_', '.', '-' (≤ 32 "
-                         f"characters, e.g. S017); got {args.subject_id!r}")
-    out = output_path_for(args.output)
-    if out.exists():
-        raise FileExistsError(f"{out} exists; refusing to overwrite a capture (choose another -o name)")
+    meta = capture_metadata(args.subject_id, body_site=args.body_site, notes=args.notes)  # before the rig opens
+    out = check_capture_output(args.output)
     camera = args.camera or ("sim" if args.simulate else "opencv:0")
     port = SIMULATOR if args.simulate else (None if args.port == "auto" else args.port)
     if args.size < 16:
-        raise ValueError(f"--size must be >= 16 px; got {args.size}")
+        raise UsageError(f"--size must be >= 16 px; got {args.size}")
     if args.analyser != "auto" and not args.polarised:
-        raise ValueError(f"--analyser {args.analyser} chooses who turns the analyser of a --polarised capture; "
+        raise UsageError(f"--analyser {args.analyser} chooses who turns the analyser of a --polarised capture; "
                          "add --polarised")
-    colours = ("red", "green", "blue", "white") if args.white else ("red", "green", "blue")
+    colours = CHANNELS if args.white else CHANNELS[:3]  # red, green, blue (, white)
     say = (lambda *a: None) if args.quiet else (lambda text: print(text, file=sys.stderr, flush=True))
     say(f"connecting to {port or 'the first controller found'} and camera {camera}…")
     settings = SkinSampleSettings(shape=(args.size, args.size), seed=args.seed)
@@ -116,7 +133,6 @@ def run(args) -> int:
         exposures = {**DEFAULT_EXPOSURES_US, **rig.exposures_us, **dict(args.exposure)}
         plan = CapturePlan(exposures_us=exposures, colours=colours,
                            polariser_states=("parallel", "crossed") if args.polarised else ("none",))
-        meta = AcquisitionMetadata(subject_id=args.subject_id, body_site=args.site, notes=args.notes)
         progress = None if args.quiet else (lambda m, f: print(f"[{100 * f:3.0f}%] {m}", file=sys.stderr))
         try:
             result = rig.capture(plan, output=out, metadata=meta, progress=progress,

@@ -28,6 +28,7 @@ def read_fits(manifest: Path, channel: str):
     import csv
     import json
 
+    from ...polarisation.separation import PolarisationError
     from ...reflectance import TorranceSparrowParams
 
     if not manifest.is_file():
@@ -38,12 +39,13 @@ def read_fits(manifest: Path, channel: str):
         need = ("subject_id", "skin_type", "polarisation_dir")
         missing = [c for c in need if c not in (reader.fieldnames or [])]
         if missing:
-            raise ValueError(f"{manifest}: columns {', '.join(need)} are needed; missing {', '.join(missing)}")
+            raise PolarisationError(f"{manifest}: columns {', '.join(need)} are needed; missing "
+                                    f"{', '.join(missing)}")
         for i, row in enumerate(reader, start=2):
             row = {k: (v or "").strip() for k, v in row.items() if k is not None}  # short rows: missing = empty
             if not all(row.get(c) for c in need):
-                raise ValueError(f"{manifest}, line {i}: subject_id, skin_type and polarisation_dir must not be "
-                                 "empty")
+                raise PolarisationError(f"{manifest}, line {i}: subject_id, skin_type and polarisation_dir must "
+                                        "not be empty")
             folder = Path(row["polarisation_dir"])
             folder = folder if folder.is_absolute() else manifest.parent / folder
             report = folder / "report.json"
@@ -52,21 +54,21 @@ def read_fits(manifest: Path, channel: str):
             try:
                 fit = json.loads(report.read_text())["shape_from_specular"]["channels"][channel]["fit"]
             except (KeyError, TypeError, json.JSONDecodeError):
-                raise ValueError(f"{manifest}, line {i}: {report} holds no {channel} fit; run skinps polarisation "
-                                 "--shape-from-specular --fit-specular") from None
+                raise PolarisationError(f"{manifest}, line {i}: {report} holds no {channel} fit; run skinps "
+                                        "polarisation --shape-from-specular --fit-specular") from None
             if not isinstance(fit, dict):
-                raise ValueError(f"{manifest}, line {i}: {report} holds no {channel} fit record")
+                raise PolarisationError(f"{manifest}, line {i}: {report} holds no {channel} fit record")
             if "eta" not in fit or "success" not in fit:
-                raise ValueError(f"{manifest}, line {i}: {report} was written before fits recorded η and "
-                                 "convergence; run skinps polarisation --fit-specular again")
+                raise PolarisationError(f"{manifest}, line {i}: {report} was written before fits recorded η and "
+                                        "convergence; run skinps polarisation --fit-specular again")
             if not fit["success"]:
-                raise ValueError(f"{manifest}, line {i}: the {channel} fit in {report} did not converge; refit or "
-                                 "leave the row out")
+                raise PolarisationError(f"{manifest}, line {i}: the {channel} fit in {report} did not converge; "
+                                        "refit or leave the row out")
             fits.append(TorranceSparrowParams(rho_s=float(fit["rho_s"]), m=float(fit["m"]), eta=float(fit["eta"])))
             types.append(row["skin_type"])
             subjects.append(row["subject_id"])
     if not fits:
-        raise ValueError(f"{manifest}: no rows")
+        raise PolarisationError(f"{manifest}: no rows")
     return fits, types, subjects
 
 
@@ -74,13 +76,14 @@ def run(args) -> int:
     import datetime
     import sys
 
+    from ...errors import UsageError
     from ...io.native import atomic_write
     from ...polarisation.skin_specular import specular_table_from_fits, write_specular_table
 
     if args.output.suffix.lower() != ".csv":
-        raise ValueError(f"--output {args.output}: the table is a .csv file")
+        raise UsageError(f"--output {args.output}: the table is a .csv file")
     if args.output.resolve() == args.manifest.resolve():
-        raise ValueError(f"--output {args.output} is the manifest itself; choose another file")
+        raise UsageError(f"--output {args.output} is the manifest itself; choose another file")
     md = args.output.with_suffix(".md")
     for path in (args.output, md):
         if path.exists() and not args.overwrite:

@@ -5,7 +5,8 @@
 
 Single mode writes ``validation.csv``, ``validation.md``, ``registration.json`` and ``errors/*.tif``; study mode
 writes ``study_subjects.csv``, ``study_summary.csv``, ``study_tables.md`` and ``registrations.json`` (mean and SD
-per group × method × channel). See docs/validation.md.
+per group × method × channel). The work is :mod:`napari_skinps.validation.workflow`, the same as the Validation
+dock's. See docs/validation.md.
 """
 
 from __future__ import annotations
@@ -13,18 +14,24 @@ from __future__ import annotations
 import sys
 from pathlib import Path
 
-CHANNELS = ("red", "green", "blue", "white", "grey")
+from ...acquisition import CHANNELS, DERIVED_GREY
+from ...errors import UsageError
+from ...validation.workflow import COARSE_CHOICES, ICP_CHOICES, ValidationSettings
+
+_DEFAULTS = ValidationSettings()
 
 
 def add_parser(subparsers) -> None:
+    from ..main import add_mm_option, quiet_parent
+
     p = subparsers.add_parser("validate", help="compare heights with a reference device (register, RMS, l2-norm)",
-                              description=__doc__.split("\n\n")[0])
+                              description=__doc__.split("\n\n")[0], parents=[quiet_parent()])
     p.add_argument("path", type=Path, nargs="?", metavar="RECON_DIR", help="reconstruction output folder")
     p.add_argument("reference", type=Path, nargs="?", metavar="REFERENCE",
-                   help="reference height map (.tif from skinps, .x3p, or .npy with --reference-pixel-size)")
+                   help="reference height map (.tif from skinps, .x3p, or .npy with --reference-pixel-size-mm)")
     p.add_argument("--study", type=Path, metavar="MANIFEST", help="CSV manifest: subject_id,group,recon_dir,reference")
     p.add_argument("-o", "--output", type=Path, required=True, help="output folder")
-    p.add_argument("--channel", action="append", dest="channels", choices=CHANNELS,
+    p.add_argument("--channel", action="append", dest="channels", choices=(*CHANNELS, DERIVED_GREY),
                    help="PS channel to compare (repeatable; default: all in the folder)")
     p.add_argument("--method", action="append", dest="methods", metavar="NAME",
                    help="methods to compare: 'ps' (the channel heights) and/or names given with --corrected "
@@ -33,22 +40,14 @@ def add_parser(subparsers) -> None:
                    help="a corrected height TIFF on the reconstruction's grid, compared as method NAME")
     p.add_argument("--markers", type=Path, metavar="FILE",
                    help="marker pairs CSV (ref_row_mm,ref_col_mm,our_row_mm,our_col_mm): coarse step by markers")
-    p.add_argument("--reference-pixel-size", type=float, metavar="MM", help="reference pixel size, mm")
-    p.add_argument("--coarse", choices=("auto", "logpolar", "sweep"), default="auto",
+    add_mm_option(p, "--reference-pixel-size-mm", help="reference pixel size, mm (default: the file's)")
+    p.add_argument("--coarse", choices=COARSE_CHOICES, default=_DEFAULTS.coarse,
                    help="coarse registration without markers: logpolar (fast spectral estimate), sweep (every "
                         "angle), auto (default: logpolar, then sweep if no clear match)")
-    p.add_argument("--icp", choices=("point_to_plane", "point_to_point"), default="point_to_plane",
-                   help="ICP variant (default point_to_plane; point_to_point is rigid)")
+    p.add_argument("--icp", choices=ICP_CHOICES, default=_DEFAULTS.icp,
+                   help=f"ICP variant (default {_DEFAULTS.icp}; point_to_point is rigid)")
     p.add_argument("--rigid", action="store_true", help="ICP without lateral scale (6 degrees of freedom)")
     p.add_argument("--overwrite", action="store_true", help="replace an existing output folder")
-    p.add_argument("-q", "--quiet", action="store_true", help="no progress lines")
-
-
-def _progress(quiet: bool):
-    def report(message: str, fraction: float) -> None:
-        if not quiet:
-            print(f"[{100 * fraction:3.0f}%] {message}", file=sys.stderr, flush=True)
-    return report
 
 
 def _corrected(items) -> dict:
@@ -56,50 +55,46 @@ def _corrected(items) -> dict:
     for item in items:
         name, sep, path = item.partition("=")
         if not sep or not name or not path:
-            raise ValueError(f"--corrected {item!r}: expected NAME=FILE")
+            raise UsageError(f"--corrected {item!r}: expected NAME=FILE")
         out[name] = Path(path)
     return out
 
 
 def run(args) -> int:
-    from ...validation.reference_io import check_output_dir, run_study, validate_folder, write_study, write_subject_validation
+    from ...validation.reference import ValidationTable
+    from ...validation.reference_io import check_output_dir, read_manifest, write_study, write_subject_validation
+    from ...validation.workflow import run_study, validate_folder
+    from ..main import Progress
 
-    options = {"icp": args.icp, "with_scale": not args.rigid and args.icp == "point_to_plane"}
-    report = _progress(args.quiet)
+    settings = ValidationSettings(reference_pixel_size_mm=args.reference_pixel_size_mm, coarse=args.coarse,
+                                  icp=args.icp, with_scale=not args.rigid, channels=args.channels)
+    progress = Progress(args.quiet)
+    corrected = _corrected(args.corrected)
     inputs = [x for x in (args.path, args.reference, args.study, args.markers) if x is not None]
-    inputs += list(_corrected(args.corrected).values())
+    inputs += list(corrected.values())
     if args.study is not None:  # the manifest's recon folders and references are inputs too
-        from ...validation.reference_io import read_manifest
-
+        if args.path is not None or args.reference is not None:
+            raise UsageError("--study takes no RECON_DIR / REFERENCE arguments (they come from the manifest)")
         inputs += [q for e in read_manifest(args.study) for q in (e.recon_dir, e.reference)]
     check_output_dir(args.output, overwrite=args.overwrite, inputs=inputs)  # before minutes of work, not after
     if args.study is not None:
-        if args.path is not None or args.reference is not None:
-            raise ValueError("--study takes no RECON_DIR / REFERENCE arguments (they come from the manifest)")
-        table, results = run_study(args.study, channels=args.channels, progress=report, coarse=args.coarse,
-                                   **options)
+        table, results = run_study(args.study, settings=settings, progress=progress)
         write_study(table, results, args.output, overwrite=args.overwrite, inputs=inputs)
         print(table.to_markdown())
         print(f"wrote {args.output}", file=sys.stderr)
         return 0
     if args.path is None or args.reference is None:
-        raise ValueError("give RECON_DIR and REFERENCE, or --study MANIFEST.csv")
-    corrected = _corrected(args.corrected)
+        raise UsageError("give RECON_DIR and REFERENCE, or --study MANIFEST.csv")
     methods = args.methods or ["ps", *corrected]
     unknown = [m for m in methods if m != "ps" and m not in corrected]
     if unknown:
-        raise ValueError(f"--method {', '.join(unknown)}: unknown; valid: ps, "
+        raise UsageError(f"--method {', '.join(unknown)}: unknown; valid: ps, "
                          f"{', '.join(corrected) or '(none: add --corrected NAME=FILE)'}")
-    if args.markers is None:
-        options["coarse"] = args.coarse
-    result = validate_folder(args.path, args.reference, reference_pixel_size_mm=args.reference_pixel_size,
-                             channels=args.channels, include_ps="ps" in methods,
+    result = validate_folder(args.path, args.reference, settings=settings, include_ps="ps" in methods,
                              corrected={m: corrected[m] for m in methods if m != "ps"}, markers=args.markers,
-                             progress=report, **options)
+                             progress=progress)
     source = {"recon_dir": str(args.path), "reference": str(args.reference)}
     write_subject_validation(result, args.output, overwrite=args.overwrite, source=source, inputs=inputs)
-    from ...validation.reference import ValidationTable
-
     print(ValidationTable(tuple(result.rows())).to_markdown())
     reg = result.registration
     print(f"registration: rotation {reg.rotation_deg:.3f}°, scale {reg.scale:.4f}, shift "
