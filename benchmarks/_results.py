@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import os
+import platform
+import time
 from pathlib import Path
 
 
@@ -15,3 +17,10 @@ def write_results(path: Path, lines: list[str]) -> None:
     tmp.write_text(text, encoding="utf-8")
     os.replace(tmp, path)
     print(text, end="")
+
+
+def machine() -> str:
+    """Where and when a benchmark ran: architecture, OS, Python, cores, load average now, date."""
+    load = ", ".join(f"{x:.1f}" for x in os.getloadavg()) if hasattr(os, "getloadavg") else "n/a"
+    return (f"{platform.machine()} {platform.system()}, Python {platform.python_version()}, {os.cpu_count()} cores "
+            f"shared with other jobs (load average {load} at the end), {time.strftime('%Y-%m-%d')}")

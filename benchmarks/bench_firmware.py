@@ -19,7 +19,6 @@ from __future__ import annotations
 import argparse
 import contextlib
 import os
-import platform
 import sys
 import tempfile
 import time
@@ -29,7 +28,7 @@ import numpy as np
 
 from napari_skinps.hardware import DeviceSimulator, LedController, SimulatorServer
 
-from _results import write_results  # benchmarks/_results.py (this folder is on sys.path)
+from _results import machine, write_results  # benchmarks/_results.py (this folder is on sys.path)
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests" / "hardware"))
 import firmware_host  # noqa: E402  (tests/hardware/firmware_host.py: the tests' build and pty helpers)
@@ -125,11 +124,8 @@ def main(argv=None) -> int:
             _row(f"firmware `POL` change ({SETTLE_MS} ms settle)", moved, "ms", f"< {SETTLE_MS + 200} ms"),
             _row("firmware `POL` repeat (no move)", repeated, "ms", f"< {SETTLE_MS} ms")]
     lines = ["# Firmware and simulator timing (host build on a pty)", "",
-             f"`python benchmarks/bench_firmware.py --repeats {args.repeats}` on {platform.machine()} "
-             f"{platform.system()}, Python {platform.python_version()}, {os.cpu_count()} cores shared with other "
-             f"jobs (load average {', '.join(f'{x:.1f}' for x in os.getloadavg())} at the end), "
-             f"{time.strftime('%Y-%m-%d')}. The host process shares the CPU, so the tails measure the machine's "
-             "load as much as the firmware.", "",
+             f"`python benchmarks/bench_firmware.py --repeats {args.repeats}` on {machine()}. The host process "
+             "shares the CPU, so the tails measure the machine's load as much as the firmware.", "",
              "| quantity | n | median | p95 | max | unit | old unit-test bound |",
              "|---|---:|---:|---:|---:|---|---|", *rows, ""]
     write_results(RESULTS, lines)

@@ -97,8 +97,9 @@ def main(argv=None) -> int:
         f"Written by `python benchmarks/bench_pipeline.py` on {time.strftime('%Y-%m-%d')} — napari-skinps "
         f"{__version__}, Python {platform.python_version()}, numpy {np.__version__}, {os.cpu_count()} cores "
         f"({platform.machine()}); BLAS: {blas}. Input: the bundled sample (`{SAMPLE_PATH.name}`, 8-bit, "
-        f"4 lights × R, G, B) resampled to each size. Wall time of `pipeline.reconstruct` (normalisation, "
-        f"shadow/saturation rejection, least-squares PS, gradients, DCT Poisson integration for 3 channels); "
+        f"4 lights × R, G, B) resampled to each size. Wall time of `reconstruction.pipeline.reconstruct` "
+        f"(normalisation, shadow/saturation rejection, least-squares PS, gradients, DCT Poisson integration for "
+        f"3 channels); "
         f"median and best of {args.repeats} runs after a warm-up. Peak memory: allocations traced by "
         f"tracemalloc during one run (the 12 input images are not counted).",
         "",

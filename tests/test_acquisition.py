@@ -109,9 +109,18 @@ def test_a_stored_name_is_read_with_a_warning_naming_the_file():
         meta = AcquisitionMetadata.from_dict({"subject_id": "Jane Doe", "body_site": "cheek"},
                                              stored_in="old.skinps.tif")
     assert meta.subject_id == "Jane Doe" and meta.body_site == "cheek"  # read as stored
-    assert dataclasses.replace(meta, subject_id="S9").subject_id == "S9"  # how convert replaces it
-    with pytest.raises(AcquisitionError, match="subject_id"):
-        dataclasses.replace(meta, body_site="forehead")  # new metadata keeping the name is refused
+    assert meta.subject_id_problem() and "_stored_subject_id" not in meta.to_dict()  # the file format stays
+    fixed = dataclasses.replace(meta, subject_id="S9")  # how convert replaces it
+    assert fixed.subject_id == "S9" and fixed.subject_id_problem() is None
+    # derived copies of the old file (calibrated, separated) keep its ID; any other new ID is still checked
+    copy = dataclasses.replace(meta, body_site="forehead")
+    assert copy.subject_id == "Jane Doe" and copy.body_site == "forehead"
+    with pytest.raises(AcquisitionError, match="subject_id 'John Smith'"):
+        dataclasses.replace(meta, subject_id="John Smith")
+    with pytest.raises(AcquisitionError, match="subject_id 'Jane Doe'"):
+        dataclasses.replace(fixed, subject_id="Jane Doe")  # once replaced, the old ID is a new name
+    with pytest.raises(AcquisitionError, match="subject_id 'Jane Doe'"):
+        AcquisitionMetadata(**meta.to_dict())  # rebuilt from its fields, it is new metadata
 
 
 def test_resolve_channels():

@@ -228,3 +228,44 @@ def test_merged_with_keeps_the_steps_the_other_did_not_compute(cal):
     np.testing.assert_array_equal(merged.light_dirs, cal.light_dirs)
     assert set(merged.sources) == {"pixel_size", "lights"} and merged.date == session.date
     assert disk.merged_with(session, device="rig-B").device == "rig-B"
+
+
+def test_an_old_file_with_a_name_as_subject_id_is_calibrated_and_reconstructed(tmp_path, cal):
+    # a file written before the subject-ID rule: read as stored, and its attached / applied calibrated copies
+    # keep the ID instead of failing the check again (regression of the rule's enforcement)
+    import warnings
+
+    from napari_skinps.acquisition import AcquisitionWarning
+    from napari_skinps.calibration.workflow import calibrated_copy
+
+    path = write_calibration(cal, tmp_path / "rig.json")
+    with pytest.warns(AcquisitionWarning, match="Jane Doe"):
+        old = distorted_sphere().replace(metadata=AcquisitionMetadata.from_dict(
+            {"subject_id": "Jane Doe", "device": "rig-A"}, stored_in="old.skinps.tif"))
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", AcquisitionWarning)  # the copies warn no more: only reading does
+        attached = calibrated_copy(old, path, apply=False)
+        applied = calibrated_copy(old, path, apply=True)
+        out = ensure_calibrated(attached)
+    assert attached.metadata.subject_id == applied.metadata.subject_id == out.metadata.subject_id == "Jane Doe"
+    assert out.metadata.extra["calibration_applied"]["id"] == calibration_id(path)
+    assert _mean_error(out) < 0.05 and _mean_error(applied) < 0.05  # as for a new file (0.0006°)
+
+
+def test_a_nan_residual_is_written_as_strict_json_and_read_back_as_nan(tmp_path, cal):
+    import dataclasses
+
+    residual = cal.flat_field.residual.copy()
+    residual[2, 1] = np.nan  # e.g. a light whose flat-field image had no valid pixel in one channel
+    nan_cal = dataclasses.replace(cal, flat_field=dataclasses.replace(cal.flat_field, residual=residual))
+    path = write_calibration(nan_cal, tmp_path / "rig.json")
+
+    def refuse(token):
+        raise AssertionError(f"non-standard JSON token {token}")
+
+    d = json.loads(path.read_text(encoding="utf-8"), parse_constant=refuse)  # no NaN / Infinity tokens
+    assert d["flat_field"]["residual"][2][1] is None and set(d) == set(json.loads(
+        write_calibration(cal, tmp_path / "plain.json").read_text()))  # the same keys as without a NaN
+    back = read_calibration(path).flat_field.residual
+    finite = np.isfinite(residual)
+    assert np.array_equal(np.isnan(back), ~finite) and np.allclose(back[finite], residual[finite])

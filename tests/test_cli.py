@@ -137,7 +137,9 @@ def test_convert_refuses_names_and_replaces_an_old_files_name(sphere_file, tmp_p
     for name in ("Jane Doe", "Doe, J.", "O'Brien"):
         out = tmp_path / "named.skinps.tif"
         assert main(["convert", str(sphere_file), "-o", str(out), "--subject-id", name, "-q"]) == 1
-        assert "pseudonymous code" in capsys.readouterr().err and not out.exists()
+        err = capsys.readouterr().err  # the option is wrong, not the input file: the message names the option
+        assert err.startswith("skinps: error: --subject-id: subject_id") and "pseudonymous code" in err
+        assert str(sphere_file) not in err and not out.exists()
     # a file written before the rule holds a name: it is read with a warning, convert refuses to copy the name
     # and replaces it when --subject-id is given
     old = tmp_path / "old.skinps.tif"
@@ -150,7 +152,8 @@ def test_convert_refuses_names_and_replaces_an_old_files_name(sphere_file, tmp_p
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", AcquisitionWarning)
         assert main(["convert", str(old), "-o", str(tmp_path / "copy.skinps.tif")]) == 1
-        assert "pass --subject-id CODE to replace it" in capsys.readouterr().err
+        err = capsys.readouterr().err
+        assert f"{old}: subject_id 'Jane Doe'" in err and "pass --subject-id CODE to replace it" in err
         assert main(["convert", str(old), "-o", str(tmp_path / "fixed.skinps.tif"), "--subject-id", "S042"]) == 0
     assert io.read_acquisition(tmp_path / "fixed.skinps.tif").metadata.subject_id == "S042"
     assert not (tmp_path / "copy.skinps.tif").exists()
@@ -260,3 +263,31 @@ def test_shared_option_helpers_spell_options_alike():
     assert p.parse_args(["-q", "--reference-pixel-size-mm", "0.5"]).quiet
     text = p.format_help()
     assert "--reference-pixel-size-mm MM" in text and "--reference-pixel-size " not in text
+
+
+def test_the_parser_imports_neither_scikit_image_nor_tifffile():
+    # every skinps call builds the whole parser: the choices come from light modules (the work's imports are
+    # inside each command's run), so ``skinps --help`` / ``info`` do not pay for scikit-image and tifffile
+    code = ("import sys; from napari_skinps.cli.main import _parser; _parser(); "
+            "print(sorted({'skimage', 'tifffile'} & {m.split('.')[0] for m in sys.modules}))")
+    res = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert res.stdout.strip() == "[]", res.stdout + res.stderr
+
+
+def test_light_choice_tuples_are_the_registries_names():
+    from napari_skinps.roughness.settings import SEGMENTATION_CHOICES
+    from napari_skinps.wrinkles.segmentation import SEGMENTATION_METHODS
+
+    assert SEGMENTATION_CHOICES == (*SEGMENTATION_METHODS, "none")
+
+
+def test_ps_method_robust_beats_the_least_squares_baseline_on_the_diligent_ball(shared_data, tmp_path, capsys):
+    # the published least-squares baseline on DiLiGenT "ball" (grey) is 4.10°; the pipeline's least squares
+    # (with shadow and saturation rejection) measures 2.85°, the robust estimator 1.84°
+    out = tmp_path / "ball"
+    assert main(["reconstruct", str(shared_data / "diligent_ball"), "-o", str(out), "--channel", "grey",
+                 "--ps-method", "robust", "--integrator", "dct", "--no-figures", "-q"]) == 0, capsys.readouterr().err
+    report = json.loads((out / "report.json").read_text())
+    assert report["parameters"]["ps_method"] == "robust"
+    err = report["errors_vs_ground_truth"]["grey"]["mean_angular_error_deg"]
+    assert err < 4.10 and err < 2.2, f"robust grey: mean angular error {err:.3f}°"  # below lsq's 2.85° too

@@ -136,3 +136,11 @@ def test_choices_from_the_registries_and_quiet(recon, tmp_path, capsys):
                      str(tmp_path / "q")]) == 0
     out = capsys.readouterr()
     assert out.out == "" and json.loads((tmp_path / "q" / "correction.json").read_text())["integrator"] == "fft"
+
+
+def test_help_shows_the_mm_spelling_only(capsys):
+    with pytest.raises(SystemExit):
+        cli.main(["correct", "--help"])
+    text = capsys.readouterr().out
+    assert "--reference-pixel-size-mm MM" in text and "--reference-pixel-size " not in text
+    assert "-q, --quiet" in text

@@ -1,4 +1,5 @@
-"""Fractal dimension on fBm surfaces synthesised spectrally (seeded) with known D."""
+"""Fractal dimension against independent truths: surfaces whose cube count is computed by hand (a plane: D = 2; a
+checkerboard: D = 3), and fBm synthesised with a known spectral exponent β, whose D follows from β."""
 
 import numpy as np
 import pytest
@@ -9,10 +10,19 @@ from napari_skinps.roughness.result import RoughnessError
 DX = 0.01  # mm
 
 
-def fbm_surface(n, D, seed, sq_mm=0.05):
-    """Spectral synthesis (Peitgen & Saupe 1988): amplitude ~ f^-(H+1), H = 3 - D, random phases, periodic."""
+def dimension_from_exponent(beta):
+    """D of a self-affine surface whose isotropic 2D PSD falls as ``f^-β``.
+
+    ``β = 2 (H + 1)`` for Hurst exponent H and ``D = 3 - H`` (B. N. J. Persson et al., J. Phys.: Condens. Matter
+    17, R1, 2005: ``C(q) ∝ q^-2(H+1)``; Peitgen & Saupe, *The Science of Fractal Images*, 1988, ch. 2: spectral
+    synthesis of a surface with amplitudes ``∝ f^-(H+1)``), so ``D = (8 - β) / 2``.
+    """
+    return (8.0 - beta) / 2.0
+
+
+def fbm_surface(n, beta, seed, sq_mm=0.05):
+    """Spectral synthesis (Peitgen & Saupe 1988): E|Z(f)|² ∝ f^-β with random Gaussian coefficients, periodic."""
     rng = np.random.default_rng(seed)
-    beta = 2 * (3 - D) + 2
     f = np.hypot(np.fft.fftfreq(n)[:, None], np.fft.rfftfreq(n)[None, :])
     f[0, 0] = 1.0
     amp = f ** (-beta / 2)
@@ -21,42 +31,76 @@ def fbm_surface(n, D, seed, sq_mm=0.05):
     return z / z.std() * sq_mm
 
 
-@pytest.mark.parametrize("D", [2.2, 2.5, 2.8])
+#: β of fBm with D = 2.2, 2.5, 2.8 (D = (8 - β) / 2)
+BETAS = (3.6, 3.0, 2.4)
+
+
+@pytest.mark.parametrize("beta", BETAS)
 @pytest.mark.parametrize("seed", [0, 1, 2])
-def test_power_spectrum_recovers_D(D, seed):
-    # measured over seeds 0-9 and D = 2.2, 2.5, 2.8: D - 0.013 <= estimate <= D + 0.035; ±0.045 leaves 0.01
-    r = fractal_dimension(fbm_surface(512, D, seed), pixel_size_mm=DX)
+def test_power_spectrum_recovers_D_from_the_spectral_exponent(beta, seed):
+    # Estimator statistics on 512² (seeds 0-99 at β = 3, 0-39 at each β): estimate - D has mean +0.005 and
+    # SD 0.013 (range -0.026..+0.035), the same at every β (the error is the seed's, not β's); ±0.06 = |mean| +
+    # 4 SD, so a correct estimator fails a seed with probability ~1e-4.
+    D = dimension_from_exponent(beta)
+    r = fractal_dimension(fbm_surface(512, beta, seed), pixel_size_mm=DX)
     assert isinstance(r, FractalResult) and r.method == "power_spectrum"
-    assert r.D == pytest.approx(D, abs=0.045)
+    assert r.D == pytest.approx(D, abs=0.06)
     assert r.r_squared > 0.95
     assert r.scale_range_mm == pytest.approx((4 * DX, 512 * DX / 4))
     assert len(r.log_x) == len(r.log_y) >= 3
 
 
-#: Cube counting's bias against the true D on fbm_surface(512, D, Sq 0.05 mm), bound = measured worst of seeds 0-9
-#: plus 0.04: D = 2.2 -> -0.06..-0.11, 2.5 -> -0.24..-0.31, 2.8 -> -0.38..-0.47 (fractal.py's docstring).
-CUBE_COUNTING_BIAS_BOUND = {2.2: 0.15, 2.5: 0.35, 2.8: 0.51}
+def _cube_count(n_cells, sizes, per_box):
+    """N(ε) by hand: (n_cells / s)² boxes of s cells per side, each spanning ``per_box(s)`` cubes."""
+    return np.array([(n_cells // s) ** 2 * per_box(s) for s in sizes], dtype=float)
 
 
-@pytest.mark.parametrize("D", sorted(CUBE_COUNTING_BIAS_BOUND))
-def test_cube_counting_is_biased_low_within_the_documented_bound(D):
-    # Cube counting (the thesis' method) underestimates D on these surfaces, more so the rougher they are: every
-    # estimate lies in [D - bound, D], never above the truth, never below a surface's D = 2.
-    est = [fractal_dimension(fbm_surface(512, D, s), pixel_size_mm=DX, method="cube_counting").D for s in range(3)]
-    assert all(max(2.0, D - CUBE_COUNTING_BIAS_BOUND[D]) <= d < D for d in est), est
-
-
-def test_cube_counting_ranks_surfaces_and_gives_2_for_a_plane():
-    d = {D: np.mean([fractal_dimension(fbm_surface(512, D, s), pixel_size_mm=DX, method="cube_counting").D
-                     for s in range(2)]) for D in (2.2, 2.5, 2.8)}
-    assert 2.0 <= d[2.2] < d[2.5] < d[2.8] <= 3.0
+def test_cube_counting_of_a_tilted_plane_is_2():
+    # z = 3x + 2y (x, y in mm): over a box of side ε the plane rises 5ε from its lowest corner, which lies on a
+    # cube boundary (heights exact in binary at Δx = 0.25 mm), so every box spans 5 + 1 cubes: N = 6 (128/s)²
+    dx = 0.25
+    r, c = np.mgrid[0:129, 0:129] * dx
+    res = fractal_dimension(3 * c + 2 * r, pixel_size_mm=dx, method="cube_counting")
+    sizes = (2, 4, 8, 16)  # default: powers of two up to 1/8 of the 128 cells
+    np.testing.assert_allclose(np.exp(res.log_y), _cube_count(128, sizes, lambda s: 6), rtol=1e-12)
+    assert res.D == pytest.approx(2.0, abs=1e-12) and res.r_squared == pytest.approx(1.0)
+    assert res.scale_range_mm == pytest.approx((2 * dx, 16 * dx))
     flat = fractal_dimension(np.zeros((129, 129)), pixel_size_mm=DX, method="cube_counting")
-    assert flat.D == pytest.approx(2.0) and flat.r_squared == pytest.approx(1.0)
-    assert flat.scale_range_mm == pytest.approx((2 * DX, 16 * DX))
+    assert flat.D == pytest.approx(2.0, abs=1e-12)
+
+
+def test_cube_counting_of_a_checkerboard_is_3():
+    # heights alternate 0 / A pixel to pixel, so every box holds both: it spans floor(A/ε) + 1 cubes. With
+    # A = 31 Δx that is 32/s for s = 2, 4, 8, 16 (15+1, 7+1, 3+1, 1+1): N = (128/s)² 32/s ∝ ε^-3, a volume-filling
+    # surface, D = 3 exactly.
+    r, c = np.mgrid[0:129, 0:129]
+    board = ((r + c) % 2).astype(float)
+    res = fractal_dimension(31 * DX * board, pixel_size_mm=DX, method="cube_counting")
+    np.testing.assert_allclose(np.exp(res.log_y), _cube_count(128, (2, 4, 8, 16), lambda s: 32 // s), rtol=1e-9)
+    assert res.D == pytest.approx(3.0, abs=1e-9) and res.r_squared == pytest.approx(1.0)
+    # a low board (A = 5 Δx: 3, 2, 1, 1 cubes per box) lies between: D = -slope of the least-squares line through
+    # the hand counts
+    sizes = np.array([2, 4, 8, 16])
+    counts = _cube_count(128, sizes, lambda s: 5 // s + 1)
+    expected = -np.polyfit(np.log(sizes * DX), np.log(counts), 1)[0]
+    low = fractal_dimension(5 * DX * board, pixel_size_mm=DX, method="cube_counting")
+    np.testing.assert_allclose(np.exp(low.log_y), counts, rtol=1e-9)
+    assert low.D == pytest.approx(expected, abs=1e-9) and 2.0 < expected < 3.0
+
+
+def test_cube_counting_is_biased_low_and_ordered_on_fbm():
+    # Cube counting (the thesis' method) underestimates D on fBm (Dubuc et al. 1989), so the truth bounds it from
+    # above and a surface's D = 2 from below; it still ranks the surfaces: a rougher spectrum, a larger estimate.
+    for seed in range(3):
+        est = [fractal_dimension(fbm_surface(512, beta, seed), pixel_size_mm=DX, method="cube_counting").D
+               for beta in BETAS]
+        truth = [dimension_from_exponent(beta) for beta in BETAS]
+        assert all(2.0 <= d < D for d, D in zip(est, truth)), (seed, est)
+        assert est[0] < est[1] < est[2], (seed, est)
 
 
 def test_mask_nan_and_options():
-    z = fbm_surface(256, 2.5, 0)
+    z = fbm_surface(256, 3.0, 0)
     z[:10] = np.nan
     r = fractal_dimension(z, pixel_size_mm=DX, method="cube_counting", box_sizes_px=(2, 4, 8))
     assert np.isfinite(r.D) and r.scale_range_mm == pytest.approx((0.02, 0.08))

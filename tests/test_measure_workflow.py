@@ -15,7 +15,7 @@ from napari_skinps.roi import rectangle
 from napari_skinps.roughness.measurement import (SEGMENTATION_CHOICES, MeasurementError, MeasurementSettings)
 from napari_skinps.roughness.workflow import (HeightSource, MeasurementOutputs, detect_wrinkles,
                                               load_height_source, run_measurement)
-from napari_skinps.wrinkles.segmentation import SEGMENTATION_METHODS, SegmentationError
+from napari_skinps.wrinkles.segmentation import SegmentationError
 
 DX, A, LAM = 0.01, 0.01, 0.25  # mm: pixel, sinusoid amplitude and wavelength
 PLAIN = MeasurementSettings(form="none", segmentation="none", fractal_methods=())
@@ -84,8 +84,24 @@ def test_outputs_are_checked_first_and_written_all_or_none(tmp_path):
     assert not (tmp_path / "s.csv").exists()
 
 
+@pytest.mark.parametrize("method", [m for m in SEGMENTATION_CHOICES if m != "none"])
+def test_every_segmentation_choice_finds_an_analytic_groove(method):
+    # one Gaussian groove, 0.1 mm deep, FWHM 0.5 mm, 6 mm long at 30°: its FWHM region is the 6 mm segment with
+    # round tips of radius 0.25 mm, so its centre line is 6.5 mm long
+    shape, px = (160, 200), 0.05
+    z, core = groove(shape, px, angle_deg=30.0, length_mm=6.0)
+    _, near = groove(shape, px, angle_deg=30.0, length_mm=6.0, fwhm_mm=2.5)  # within 1.25 mm of the segment
+    src = HeightSource(z, px)
+    labels = detect_wrinkles(src, MeasurementSettings(segmentation=method))
+    assert labels.max() == 1 and (labels > 0)[core].mean() > 0.9 and not (labels > 0)[~near].any()
+    w = run_measurement(src, MeasurementSettings(segmentation=method, fractal_methods=())).report.wrinkles
+    assert len(w["label"]) == 1
+    assert w["orientation_deg"][0] == pytest.approx(30.0, abs=1.0)
+    assert w["length_mm"][0] == pytest.approx(6.5, abs=0.25)
+    assert w["max_depth_mm"][0] == pytest.approx(0.1, rel=0.01)  # the default form "plane" removes the tilt
+
+
 def test_sources_and_choices():
-    assert SEGMENTATION_CHOICES == (*SEGMENTATION_METHODS, "none")
     with pytest.raises(MeasurementError, match="segmentation must be one of watershed, .*none, got 'snake'"):
         MeasurementSettings(segmentation="snake")
     with pytest.raises(FileNotFoundError, match="no such file or folder"):

@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from test_fractal import CUBE_COUNTING_BIAS_BOUND, fbm_surface
+from test_fractal import dimension_from_exponent, fbm_surface
 
 from napari_skinps.roughness.measurement import MeasurementError, MeasurementSettings, measure
 from napari_skinps.synthetic.rendering import SkinSampleSettings, skin_surface_for
@@ -76,14 +76,16 @@ def test_l_and_s_filters_transmit_as_iso_16610_61():
 
 
 def test_fractal_dimension_of_fbm_with_fit_range_and_quality():
-    z = fbm_surface(256, 2.5, seed=0, sq_mm=0.02)
+    D = dimension_from_exponent(3.0)  # 2.5
+    z = fbm_surface(256, 3.0, seed=0, sq_mm=0.02)
     r = measure(z, pixel_size_mm=DX, settings=MeasurementSettings(form="none", segmentation="none")).rois[0]
-    # the truth is 2.5; at 256 px (Sq 0.02 mm) the estimate spreads over D - 0.056..D + 0.076 across seeds 0-19
-    assert r["D_power_spectrum"] == pytest.approx(2.5, abs=0.08)
+    # at 256² (Sq 0.02 mm, seeds 0-99) estimate - D has mean +0.008 and SD 0.024 (range -0.056..+0.077);
+    # ±0.11 = |mean| + 4 SD
+    assert r["D_power_spectrum"] == pytest.approx(D, abs=0.11)
     assert r["D_power_spectrum_r_squared"] > 0.9
     assert 0 < r["D_power_spectrum_scale_min"] < r["D_power_spectrum_scale_max"] <= 256 * DX
-    # cube counting is biased low against the truth 2.5 (tests/test_fractal.py: at most 0.35 below at D = 2.5)
-    assert 2.5 - CUBE_COUNTING_BIAS_BOUND[2.5] <= r["D_cube_counting"] < 2.5
+    # cube counting is biased low against the truth, and a surface's D is at least 2 (tests/test_fractal.py)
+    assert 2.0 <= r["D_cube_counting"] < D
     assert r.units["D_cube_counting_scale_min"] == "mm"
     # too small an ROI for cube counting: NaN and a warning, the rest is still measured
     small = measure(z, pixel_size_mm=DX, rois=[rectangle(0, 0, 39, 39, name="small")],

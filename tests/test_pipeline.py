@@ -114,3 +114,21 @@ def test_settings_refuse_bad_values_before_any_work():
             pipeline.ReconstructionSettings(dark_fraction=bad)
     with pytest.raises(TypeError, match="robst"):
         pipeline.reconstruct(sphere_acquisition(), robst=True)
+    with pytest.raises(PhotometricStereoError, match="'magic' is unknown; choose one of \\['lsq', 'robust'\\]"):
+        pipeline.ReconstructionSettings(ps_method="magic")
+
+
+def test_ps_method_names_the_estimator_and_robust_is_its_alias():
+    from napari_skinps.reconstruction.photometric_stereo import PS_METHOD_CHOICES, PS_METHODS
+
+    # the choices are the registry's estimators, each once (its aliases are accepted and named canonically)
+    assert set(PS_METHOD_CHOICES) <= set(PS_METHODS) and len(PS_METHOD_CHOICES) == len(set(PS_METHODS.values()))
+    S = pipeline.ReconstructionSettings
+    assert S().ps_method == "lsq" and not S().robust
+    assert S(robust=True) == S(ps_method="robust") == S(ps_method="trimmed_irls_Tukey")
+    assert S(robust=True).ps_method == "robust" and S(ps_method="robust").robust
+    assert S(ps_method="Woodham1980").ps_method == "lsq"
+    # reconstruct(ps_method=...) changes the method of robust settings (robust=True is not carried over)
+    acq = sphere_acquisition(shape=(32, 32))
+    assert pipeline.reconstruct(acq, S(robust=True), ps_method="lsq").parameters["ps_method"] == "lsq"
+    assert pipeline.reconstruct(acq, S(), ps_method="robust").parameters["ps_method"] == "robust"

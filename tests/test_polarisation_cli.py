@@ -56,6 +56,39 @@ def test_outputs(acq_path, tmp_path):
     assert json.loads((out / "report.json").read_text())["channels"] == ["red", "blue"]
 
 
+def test_an_old_file_with_a_name_as_subject_id_is_separated(acq_path, tmp_path):
+    # a file written before the subject-ID rule is read as stored; its separated images keep that ID
+    # instead of failing the check again (regression of the rule's enforcement)
+    from napari_skinps.acquisition import AcquisitionMetadata, AcquisitionWarning
+
+    _, r = acq_path
+    old = tmp_path / "old.skinps.tif"
+    with pytest.warns(AcquisitionWarning, match="Jane Doe"):
+        stale = AcquisitionMetadata.from_dict({"subject_id": "Jane Doe"}, stored_in="old file")
+    write_acquisition(r.acquisition.replace(metadata=stale), old)
+    with pytest.warns(AcquisitionWarning, match="old.skinps.tif: subject_id 'Jane Doe'"):
+        assert cli.main(["polarisation", str(old), "-o", str(tmp_path / "out"), "--channel", "red",
+                         "--channel", "green", "-q"]) == 0
+    with pytest.warns(AcquisitionWarning, match="Jane Doe"):
+        spec = read_acquisition(tmp_path / "out" / "specular.skinps.tif")
+    assert spec.metadata.subject_id == "Jane Doe" and spec.metadata.extra["polarisation_component"] == "specular"
+    scale = 65535 * 1.5  # the separation itself is that of a new file: specular within 10 % of the truth
+    assert abs(spec.images.mean() / (scale * r.specular[..., :2].mean()) - 1) < 0.1
+
+
+def test_rois_in_mm_of_a_file_without_pixel_size_need_pixel_size_mm(acq_path, tmp_path, capsys):
+    _, r = acq_path
+    bare = tmp_path / "bare.skinps.tif"
+    write_acquisition(r.acquisition.replace(pixel_size_mm=None, ground_truth=None), bare)
+    args = ["polarisation", str(bare), "--roi", "a=rect:0,0,1,1", "--channel", "red", "--channel", "green", "-q"]
+    assert cli.main([*args, "-o", str(tmp_path / "x")]) == 1
+    assert "no pixel size; pass --pixel-size-mm" in capsys.readouterr().err and not (tmp_path / "x").exists()
+    assert cli.main([*args, "-o", str(tmp_path / "y"), "--pixel-size-mm", "0.05"]) == 0  # the option it names
+    rows = list(csv.DictReader((tmp_path / "y" / "umov_table.csv").open()))
+    assert {row["region"] for row in rows} == {"a"}
+    assert read_acquisition(tmp_path / "y" / "specular.skinps.tif").pixel_size_mm == 0.05
+
+
 def test_ward_model_and_errors(acq_path, tmp_path, capsys):
     path, _ = acq_path
     assert cli.main(["polarisation", str(path), "-o", str(tmp_path / "w"), "--shape-from-specular", "--model",

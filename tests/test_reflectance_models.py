@@ -377,17 +377,14 @@ def test_function_argument_validation():
 
 
 @pytest.mark.parametrize("first", ["reflectance", "reflectance.registry", "reflectance.ward"])
-def test_importing_the_package_registers_every_model_without_gui(first):
+def test_importing_the_package_registers_every_model(first):
     # a fresh interpreter: importing any module of the package (even the registry alone) registers every model
     code = (f"import sys, napari_skinps.{first}; "
             "from napari_skinps.reflectance.registry import REFLECTANCE_MODELS as R; "
-            "print(sorted(R)); print(sorted({m.split('.')[0] for m in sys.modules} & "
-            "{'qtpy', 'napari', 'matplotlib', 'pyvista', 'vtk'}))")
+            "print(sorted(R))")
     res = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
     assert res.returncode == 0, res.stderr
-    names, gui = res.stdout.strip().splitlines()
-    assert set(eval(names)) == {"lambert", "torrance_sparrow", *NEW_MODELS}
-    assert gui == "[]"
+    assert set(eval(res.stdout)) == {"lambert", "torrance_sparrow", *NEW_MODELS}  # Qt-free: tests/test_qt_free.py
 
 
 def test_registry_imports_no_model_module():

@@ -5,7 +5,7 @@ import pytest
 
 from napari_skinps.reflectance import TorranceSparrowParams, fresnel_dielectric
 from napari_skinps.synthetic.rendering import light_ring, render_height_field
-from napari_skinps.polarisation.separation import PolarisationError
+from napari_skinps.synthetic.errors import SyntheticError
 from napari_skinps.synthetic.rendering_polarised import render_polarised, specular_polarisation
 from polarisation_truth import fresnel_rs_rp
 
@@ -87,5 +87,5 @@ def test_noise_is_seeded_and_quantised():
     c = render_polarised(h, pixel_size_mm=0.05, light_dirs=light_ring(4), seed=8).acquisition
     assert a.images.dtype == np.uint8 and np.array_equal(a.images, b.images)
     assert not np.array_equal(a.images, c.images)
-    with pytest.raises(PolarisationError, match="polariser_axis is parallel"):
+    with pytest.raises(SyntheticError, match="polariser_axis is parallel"):
         specular_polarisation([[0, 0, 1.0]], polariser_axis=(0, 0, 1))

@@ -74,11 +74,105 @@ def test_move_into_place_never_loses_the_previous_output(tmp_path, monkeypatch):
         return real_replace(src, dst)
 
     monkeypatch.setattr(os, "replace", failing)
+    monkeypatch.setattr(os, "rename", failing)
     with pytest.raises(OSError, match="disk full"):
-        move_into_place(new, out)
+        move_into_place(new, out, overwrite=True)
     assert (out / "old.txt").read_text() == "previous"     # moved back
     monkeypatch.setattr(os, "replace", real_replace)
-    move_into_place(new, out)
+    monkeypatch.setattr(os, "rename", real_replace)
+    move_into_place(new, out, overwrite=True)
     assert sorted(p.name for p in out.iterdir()) == ["new.txt"] and not new.exists()
     assert (decoy / "keep.txt").read_text() == "mine"       # untouched
     assert sorted(p.name for p in tmp_path.iterdir()) == [".out.old", "out"]
+
+
+def test_move_into_place_without_overwrite_replaces_only_nothing_or_an_empty_folder(tmp_path):
+    from napari_skinps.errors import OutputExistsError
+    from napari_skinps.io.output import move_into_place
+
+    out, new = tmp_path / "out", tmp_path / ".out.part"
+    out.mkdir()
+    (out / "theirs.txt").write_text("theirs")
+    new.mkdir()
+    (new / "mine.txt").write_text("mine")
+    with pytest.raises(FileExistsError, match=f"{out}.*non-empty folder") as info:  # old callers still catch it
+        move_into_place(new, out)
+    assert isinstance(info.value, OutputExistsError)
+    assert sorted(p.name for p in out.iterdir()) == ["theirs.txt"] and (new / "mine.txt").is_file()
+    (out / "theirs.txt").unlink()  # an empty folder (made by the user for us) is replaced
+    move_into_place(new, out)
+    assert sorted(p.name for p in out.iterdir()) == ["mine.txt"] and not new.exists()
+    (tmp_path / "file").write_text("x")
+    (tmp_path / "new2").mkdir()
+    with pytest.raises(OutputExistsError, match="is a file"):
+        move_into_place(tmp_path / "new2", tmp_path / "file")
+    assert (tmp_path / "file").read_text() == "x"
+
+
+def _appears_meanwhile(out, name):
+    """Make ``out`` non-empty, as a concurrent run writing to the same -o would, while our work runs."""
+    out.mkdir(exist_ok=True)
+    (out / name).write_text(name)
+
+
+def test_output_folder_never_replaces_a_folder_that_appeared_meanwhile(tmp_path):
+    from napari_skinps.errors import OutputExistsError
+    from napari_skinps.io.output import output_folder
+
+    out = tmp_path / "out"
+    with pytest.raises(OutputExistsError, match=str(out)):
+        with output_folder(out) as tmp:
+            (tmp / "result.txt").write_text("ours")
+            _appears_meanwhile(out, "other_run.txt")
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["out"]             # our .part folder is gone
+    assert sorted(p.name for p in out.iterdir()) == ["other_run.txt"]        # theirs is untouched
+
+
+def test_output_folder_overwrite_replaces_only_our_previous_output(tmp_path):
+    from napari_skinps.errors import OutputExistsError
+    from napari_skinps.io.output import output_folder
+
+    def not_ours(folder):
+        return None if (folder / "report.json").is_file() else "no report.json"
+
+    out = tmp_path / "out"
+    with pytest.raises(OutputExistsError, match=rf"{out} is not a step output folder \(no report.json\)"):
+        with output_folder(out, overwrite=True, not_ours=not_ours, what="step") as tmp:
+            (tmp / "report.json").write_text("new")
+            _appears_meanwhile(out, "foreign.txt")
+    assert sorted(p.name for p in out.iterdir()) == ["foreign.txt"]
+    (out / "foreign.txt").unlink()
+    with output_folder(out, overwrite=True, not_ours=not_ours, what="step") as tmp:
+        (tmp / "report.json").write_text("new")
+        _appears_meanwhile(out, "report.json")                                 # a previous output of ours
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["out"]
+    assert (out / "report.json").read_text() == "new"
+
+
+def test_move_into_place_checks_the_folder_it_actually_replaces(tmp_path):
+    from napari_skinps.errors import OutputExistsError
+    from napari_skinps.io.output import move_into_place
+
+    out, new = tmp_path / "out", tmp_path / ".out.part"
+    out.mkdir()
+    (out / "foreign.txt").write_text("x")
+    new.mkdir()
+    with pytest.raises(OutputExistsError, match="not a napari-skinps output"):
+        move_into_place(new, out, overwrite=True, not_ours=lambda d: "foreign")
+    assert sorted(p.name for p in out.iterdir()) == ["foreign.txt"] and new.is_dir()
+    assert sorted(p.name for p in tmp_path.iterdir()) == [".out.part", "out"]  # moved back, no .old left
+
+
+def test_output_folder_gets_the_umask_permissions(tmp_path):
+    import os
+    import stat
+
+    from napari_skinps.io.output import output_folder
+
+    old = os.umask(0o022)
+    try:
+        with output_folder(tmp_path / "out") as tmp:
+            assert stat.S_IMODE(tmp.stat().st_mode) == 0o755   # not mkdtemp's 0700
+    finally:
+        os.umask(old)
+    assert stat.S_IMODE((tmp_path / "out").stat().st_mode) == 0o755

@@ -160,3 +160,39 @@ def test_fit_bad_input():
         fit_torrance_sparrow(np.zeros((4, 8, 8)), light_ring(4))
     with pytest.raises(ValueError, match=r"light_dirs must be \(4, 3\)"):
         fit_torrance_sparrow(np.ones((4, 8, 8)), light_ring(3))
+
+
+def _fit_report(folder, **fit):
+    """A polarisation output's report.json holding a red-channel fit (the schema specular-table reads)."""
+    import json
+
+    folder.mkdir()
+    (folder / "report.json").write_text(json.dumps(
+        {"command": "polarisation", "shape_from_specular": {"channels": {"red": {"fit": fit}}}}))
+
+
+def test_read_fit_manifest_reads_the_fits_and_names_the_bad_line(tmp_path):
+    from napari_skinps.errors import InputNotFoundError
+    from napari_skinps.polarisation.lobe_tables import read_fit_manifest
+
+    _fit_report(tmp_path / "a", rho_s=0.2, m=0.3, eta=1.4, success=True)
+    _fit_report(tmp_path / "b", rho_s=0.4, m=0.5, eta=1.38, success=True)
+    man = tmp_path / "m.csv"
+    man.write_text(f"subject_id,skin_type,polarisation_dir\nS1,II,a\nS2,IV,{tmp_path / 'b'}\n")  # relative, absolute
+    fits, types, subjects = read_fit_manifest(man, "red")
+    assert [(f.rho_s, f.m, f.eta) for f in fits] == [(0.2, 0.3, 1.4), (0.4, 0.5, 1.38)]
+    assert types == ["II", "IV"] and subjects == ["S1", "S2"]
+    with pytest.raises(PolarisationError, match=r"m.csv, line 2: .*holds no green fit"):
+        read_fit_manifest(man, "green")
+    _fit_report(tmp_path / "c", rho_s=0.2, m=0.3, eta=1.4, success=False)
+    man.write_text("subject_id,skin_type,polarisation_dir\nS1,II,a\nS3,II,c\n")
+    with pytest.raises(PolarisationError, match="line 3: the red fit in .*did not converge"):
+        read_fit_manifest(man, "red")
+    man.write_bytes(b"subject_id,skin_type,polarisation_dir\nS\xff1,II,a\n")     # Latin-1, not UTF-8
+    with pytest.raises(PolarisationError, match="m.csv.*not UTF-8"):
+        read_fit_manifest(man, "red")
+    man.write_text("subject_id,polarisation_dir\nS1,a\n")
+    with pytest.raises(PolarisationError, match="m.csv: a manifest needs the columns.*missing skin_type"):
+        read_fit_manifest(man, "red")
+    with pytest.raises(InputNotFoundError, match="nothing.csv: no such manifest"):
+        read_fit_manifest(tmp_path / "nothing.csv", "red")

@@ -80,6 +80,9 @@ class AcquisitionMetadata:
     The subject ID is checked on construction (and by :func:`dataclasses.replace`): it must follow
     :data:`SUBJECT_ID_RULE` or be empty, else :class:`AcquisitionError`. So every path that makes metadata (the
     capture command and dock, ``skinps convert --subject-id``, the importers, the renderer) refuses a name.
+    The one exception is an ID read as stored from an old file (:meth:`from_dict` with ``stored_in``): copies
+    made with :func:`dataclasses.replace` keep it (derived results of an old file stay computable), while any
+    other new ID is checked; :meth:`subject_id_problem` tells whether the ID breaks the rule.
 
     Parameters
     ----------
@@ -109,14 +112,26 @@ class AcquisitionMetadata:
     source: str = ""
     calibration: str = ""
     extra: dict = field(default_factory=dict)
+    # the subject ID as read from an old file that breaks the rule (set by from_dict only); replace() carries
+    # it, so a copy keeping that ID passes while a changed ID is checked
+    _stored_subject_id: str = field(default="", repr=False, compare=False)
 
     def __post_init__(self):
+        if self.subject_id != self._stored_subject_id:  # a new ID: the old one is no longer as stored
+            object.__setattr__(self, "_stored_subject_id", "")
         problem = _subject_id_problem(self.subject_id)
-        if problem:
+        if problem and not self._stored_subject_id:
             raise AcquisitionError(problem)
 
+    def subject_id_problem(self) -> str | None:
+        """Why the subject ID breaks :data:`SUBJECT_ID_RULE`, or None (only an ID read as stored can)."""
+        return _subject_id_problem(self.subject_id)
+
     def to_dict(self) -> dict:
-        return dataclasses.asdict(self)
+        """The stored fields (the file format; the read-as-stored state is not one of them)."""
+        d = dataclasses.asdict(self)
+        del d["_stored_subject_id"]
+        return d
 
     @classmethod
     def from_dict(cls, d: dict | None, *, stored_in: str | os.PathLike | None = None) -> "AcquisitionMetadata":
@@ -129,13 +144,14 @@ class AcquisitionMetadata:
             The file ``d`` was read from. New metadata (``None``, the default) must follow
             :data:`SUBJECT_ID_RULE` (:class:`AcquisitionError` otherwise). Metadata read from a file written
             before the rule was enforced keeps its subject ID, with an :class:`AcquisitionWarning` naming the file
-            (the data stay readable); ``skinps convert FILE -o NEW --subject-id CODE`` replaces the ID (convert
-            refuses to copy the old one), as does ``dataclasses.replace(meta, subject_id=CODE)``.
+            (the data stay readable, and copies by :func:`dataclasses.replace` keep it); ``skinps convert FILE
+            -o NEW --subject-id CODE`` replaces the ID (convert refuses to copy the old one), as does
+            ``dataclasses.replace(meta, subject_id=CODE)``.
         """
         d = dict(d or {})
         known = {f.name for f in dataclasses.fields(cls)}
         extra = dict(d.pop("extra", {}) or {})
-        extra.update({k: d.pop(k) for k in list(d) if k not in known})
+        extra.update({k: d.pop(k) for k in list(d) if k not in known or k.startswith("_")})
         values = {k: ("" if v is None else str(v)) for k, v in d.items()}
         problem = _subject_id_problem(values.get("subject_id", ""))
         if problem is None or stored_in is None:
@@ -143,9 +159,7 @@ class AcquisitionMetadata:
         warnings.warn(f"{os.fspath(stored_in)}: {problem}; read as stored (written before the rule was enforced); "
                       "replace it with: skinps convert FILE -o NEW --subject-id CODE", AcquisitionWarning,
                       stacklevel=2)
-        meta = cls(**{**values, "subject_id": ""}, extra=extra)
-        object.__setattr__(meta, "subject_id", values["subject_id"])  # frozen: bypass the check, as documented
-        return meta
+        return cls(**values, extra=extra, _stored_subject_id=values["subject_id"])
 
 
 @dataclass(frozen=True, eq=False)

@@ -66,6 +66,13 @@ def test_dock_walks_through_chart_exposure_scale_save(make_napari_viewer, qtbot,
     before = cc.patch_statistics(viewer.layers["chart"].data, dock.corners()).values
     ref = cc.reference_srgb_linear()
     assert np.abs(after - ref).max() < 0.03 < np.abs(before - ref).max(), np.abs(after - ref).max()
+    # fitting again updates the corrected layer in place: displayed like the chart (contrast, gamma), the user's
+    # opacity kept
+    chart = viewer.layers["chart"]
+    chart.contrast_limits, chart.gamma, corrected.opacity = (0.0, 0.5), 0.7, 0.4
+    _click(qtbot, dock, dock.fit_button)
+    assert viewer.layers["chart (colour-corrected)"] is corrected and corrected.opacity == pytest.approx(0.4)
+    assert tuple(corrected.contrast_limits) == pytest.approx((0.0, 0.5)) and corrected.gamma == pytest.approx(0.7)
 
     for w, ms in zip(dock.exposure_ms, (10.0, 10.0, 10.0)):
         w.value = ms

@@ -11,6 +11,7 @@ from qtpy.QtCore import Qt
 from widget_helpers import nonblank
 
 from napari_skinps._widgets.interreflection import InterreflectionWidget
+from napari_skinps.interreflection.gradient_spread import OPTIMISED_CG_ITERATIONS, GradientSpreadParams
 from napari_skinps._napari.layers import reconstruction_layers
 from napari_skinps.reconstruction.pipeline import reconstruct
 from napari_skinps.synthetic.rendering import SkinSampleSettings, render_skin_sample, skin_surface_for
@@ -55,9 +56,11 @@ def test_gradient_spread_adds_layers_and_profile(make_napari_viewer, qtbot, skin
     surf, rec = skin
     viewer, dock = _viewer_with(make_napari_viewer, rec)
     assert dock.method.value == "gradient_spread" and _shown(dock, dock.path) and not _shown(dock, dock.labels)
+    # untouched, the boxes are the method's defaults (the search space's lower bound and the CG count included)
+    assert GradientSpreadParams(**dock.params()) == GradientSpreadParams()
     dock.path.value = "quadratic"
     dock.optimise.value = True                      # the integrability term on (4 CG iterations)
-    assert dock.params()["cg_maxiter"] == 4
+    assert dock.params()["cg_maxiter"] == OPTIMISED_CG_ITERATIONS
     _click_run(qtbot, dock)
     assert dock.status.value.startswith("gradient_spread:"), dock.status.value
     corr = viewer.layers["height corrected (gradient_spread)"]

@@ -12,11 +12,12 @@ from widget_helpers import PIXEL_SIZE_MM, nonblank
 
 
 def test_open_viewer_runs_the_dock_and_switches_to_3d(qtbot, sphere_acq):
-    viewer, dock = open_viewer(sphere_acq, integrator="lsq")
+    viewer, dock = open_viewer(sphere_acq, integrator="lsq", robust=True)
     try:
         qtbot.waitUntil(lambda: dock.worker is None and "height red" in viewer.layers, timeout=60_000)
         qtbot.waitUntil(lambda: viewer.dims.ndisplay == 3, timeout=5_000)
-        assert dock.integrator.value == "lsq"
+        assert dock.integrator.value == "lsq" and dock.ps_method.value == "robust"  # robust=True: its alias
+        assert dock.reconstruction.parameters["ps_method"] == "robust"
         assert tuple(viewer.layers["height red"].scale) == pytest.approx((PIXEL_SIZE_MM, PIXEL_SIZE_MM))
         assert "surface" in viewer.layers
         assert nonblank(viewer.screenshot(canvas_only=True, flash=False))
@@ -41,5 +42,5 @@ def test_cli_view_opens_the_given_acquisition(monkeypatch, sphere_file):
     monkeypatch.setattr("napari_skinps._widgets.launch.open_viewer", fake_open_viewer)
     assert cli.main(["view", str(sphere_file), "--robust", "--3d"]) == 0
     assert opened["acq"].metadata.subject_id == "TEST-01"
-    assert opened["robust"] and opened["open_3d"] and opened["run"]
+    assert opened["robust"] and opened["open_3d"] and opened["run"] and opened["ps_method"] == "lsq"
     assert cli.main(["view", str(sphere_file.with_name("missing.skinps.tif"))]) == 1

@@ -68,6 +68,11 @@ def test_detect_paint_undo_measure_export(make_napari_viewer, qtbot, skin, tmp_p
     found = labels.data > 0
     assert labels.data.max() == skin.n_wrinkles == 3
     assert (found & skin.wrinkle_mask).sum() / skin.wrinkle_mask.sum() > 0.8  # renderer's wrinkles recovered
+    # detecting again updates the same layer in place; the user's display settings stay
+    labels.opacity = 0.8
+    _click(qtbot, dock, dock.detect_button)
+    assert viewer.layers["wrinkles green"] is labels and labels.opacity == 0.8
+    assert [ly.name for ly in viewer.layers].count("wrinkles green") == 1
 
     # paint a stroke (one undoable step, as napari's brush does), undo it
     detected = labels.data.copy()
@@ -172,7 +177,7 @@ def test_bad_input_shows_clear_errors(make_napari_viewer, qtbot, skin):
                               scale=(PX, PX), translate=TRANSLATE)
     dock.rois.value = lines
     dock.detect()
-    assert "no rectangle or polygon" in dock.error.value
+    assert "ROI layer 'lines': shape 'roi1' is a 'line'; ROIs can be: rectangle, polygon" in dock.error.value
     outside = viewer.add_shapes([np.array([[300.0, 300.0], [300.0, 350.0], [350.0, 350.0], [350.0, 300.0]])],
                                 shape_type="rectangle", name="far away", scale=(PX, PX), translate=TRANSLATE)
     dock.rois.value = outside
@@ -230,6 +235,28 @@ def test_reconstructed_sample_feeds_both_docks(make_napari_viewer, qtbot, tmp_pa
     qtbot.waitUntil(lambda: len(profiles.profiles) == 2, timeout=5 * DEBOUNCE_MS + 2000)
     assert {ly.name for _, ly, _, _ in profiles.profiles} == {"height red", "height green"}
     assert profiles.table.rowCount() == 2 and profiles.error.value == ""
+
+
+def test_wrinkles_of_two_acquisitions_stay_apart(make_napari_viewer, qtbot, skin):
+    """Heights owned by two acquisitions (``_layer_update.OWNER_KEY``): detecting on B never overwrites A's."""
+    from napari_skinps._widgets._layer_update import OWNER_KEY
+
+    viewer = make_napari_viewer()
+    heights = {}
+    for owner, name in (("A", "height green"), ("B", "height green [B]")):
+        heights[owner] = _add_height(viewer, skin.height_mm, name=name)
+        heights[owner].metadata = {**heights[owner].metadata, OWNER_KEY: owner}
+    dock = _dock(viewer)
+    for owner in ("A", "B"):
+        dock.height.value = heights[owner]
+        _click(qtbot, dock, dock.detect_button)
+        assert dock.error.value == "", dock.error.value
+    expected = segment_wrinkles(skin.height_mm, pixel_size_mm=PX)
+    for owner, name in (("A", "wrinkles green"), ("B", "wrinkles green [B]")):
+        layer = viewer.layers[name]
+        assert layer.metadata[OWNER_KEY] == owner and layer.metadata["source_layer"] == heights[owner].name
+        np.testing.assert_array_equal(layer.data, expected)
+    assert dock.labels.value is viewer.layers["wrinkles green [B]"]
 
 
 def test_choices_come_from_the_registries_and_defaults_from_the_settings(make_napari_viewer):

@@ -7,7 +7,8 @@ import pytest
 from qtpy.QtCore import Qt
 from widget_helpers import nonblank
 
-from napari_skinps._widgets.polarisation import PolarisationWidget, shapes_rois
+from napari_skinps._widgets._coords import shapes_rois
+from napari_skinps._widgets.polarisation import PolarisationWidget
 from napari_skinps._napari.layers import acquisition_layers
 from napari_skinps.synthetic.rendering import light_ring
 from napari_skinps.synthetic.rendering_polarised import render_polarised
@@ -150,7 +151,7 @@ def test_rois_follow_translated_layers(make_napari_viewer, qtbot, render):
         assert tuple(viewer.layers[name].scale[-2:]) == pytest.approx((PS, PS))
     # drawn in world mm on an untranslated Shapes layer, the same rectangle gives the same mask
     world = viewer.add_shapes([left * PS + offset], shape_type="rectangle", name="world")
-    np.testing.assert_array_equal(roi_masks(shapes_rois(world, image), render.acquisition.shape)[0]["roi 1"],
+    np.testing.assert_array_equal(roi_masks(shapes_rois(world, image), render.acquisition.shape)[0]["roi1"],
                                   masks["left"])
     # bad regions: a clear error, no worker
     far = viewer.add_shapes([np.array([[100.0, 100.0], [120.0, 120.0]])], shape_type="rectangle", name="far")
@@ -159,7 +160,8 @@ def test_rois_follow_translated_layers(make_napari_viewer, qtbot, render):
     assert "entirely outside" in dock.error.value and dock.worker is None
     dock.rois.value = viewer.add_shapes([left * PS + offset], shape_type="ellipse", name="ellipse")
     dock.separate()
-    assert "ROIs can be: rectangle, polygon" in dock.error.value and dock.worker is None
+    assert "'ellipse'" in dock.error.value and "ROIs can be: rectangle, polygon" in dock.error.value
+    assert dock.worker is None
 
 
 def test_no_polarised_acquisition(make_napari_viewer, qtbot):
@@ -167,3 +169,50 @@ def test_no_polarised_acquisition(make_napari_viewer, qtbot):
     dock = PolarisationWidget(viewer)
     qtbot.mouseClick(dock.separate_button.native, Qt.MouseButton.LeftButton)
     assert "no acquisition with polariser states" in dock.error.value and dock.worker is None
+
+
+def test_measurement_and_polarisation_docks_read_the_same_rois(make_napari_viewer, qtbot, render):
+    """One Shapes layer, two docks: the same ROI names, pixels and refusals (``_coords.shapes_rois``)."""
+    from napari_skinps._widgets.measurement import MeasurementWidget
+
+    viewer = make_napari_viewer(show=True)
+    offset = (1.0, 2.0)  # mm: acquisition, height and regions all placed there
+    for data, kwargs, kind in acquisition_layers(render.acquisition, name="pol"):
+        getattr(viewer, f"add_{kind}")(data, translate=(0.0,) * (np.ndim(data) - 2 - kwargs.get("rgb", False))
+                                       + offset, **kwargs)
+    viewer.add_image(np.zeros(render.acquisition.shape, np.float32), name="height", scale=(PS, PS), translate=offset,
+                     metadata={"skinps_kind": "height", "pixel_size_mm": PS})
+    rect, poly = np.array([[0, 0], [63, 31]]), np.array([[10, 40], [10, 60], [30, 60], [30, 40]])  # pixels
+    # the second shape has a blank name: it is named by position, like a layer without the feature
+    regions = viewer.add_shapes([rect, poly], shape_type=["rectangle", "polygon"], name="regions", scale=(PS, PS),
+                                translate=offset, features={"name": ["left", ""]})
+    measuring = MeasurementWidget(viewer)
+    polarising = PolarisationWidget(viewer)
+    for dock, title in ((measuring, "Wrinkles & roughness"), (polarising, "Polarisation")):
+        viewer.window.add_dock_widget(dock, name=title, area="right")
+        dock.rois.value = regions
+    _click(qtbot, polarising, polarising.separate_button)
+    got = {"measurement": measuring._inputs()[2], "polarisation": list(polarising.result.rois)}
+    for dock, rois in got.items():
+        assert [(r.name, r.kind) for r in rois] == [("left", "rectangle"), ("roi2", "polygon")], dock
+        masks, warnings = roi_masks(rois, render.acquisition.shape)
+        assert warnings == [], dock
+        # independent truth: pixel centres inside the drawn rectangles, edges included
+        assert masks["left"].sum() == 64 * 32 and masks["left"][:, :32].all(), dock
+        assert masks["roi2"].sum() == 21 * 21 and masks["roi2"][10:31, 40:61].all(), dock
+    assert {row[2] for row in polarising.table.value["data"]} == {"left", "roi2"}
+
+    # a layer without the feature: roi1, roi2 in both; an ellipse: the same refusal naming the layer and shape
+    plain = viewer.add_shapes([rect, poly], shape_type=["rectangle", "polygon"], name="plain", scale=(PS, PS),
+                              translate=offset)
+    bad = viewer.add_shapes([rect, poly], shape_type=["rectangle", "ellipse"], name="bad", scale=(PS, PS),
+                            translate=offset)
+    measuring.rois.value = polarising.rois.value = plain
+    _click(qtbot, polarising, polarising.separate_button)
+    assert [r.name for r in measuring._inputs()[2]] == [r.name for r in polarising.result.rois] == ["roi1", "roi2"]
+    measuring.rois.value = polarising.rois.value = bad
+    measuring.detect()
+    polarising.separate()
+    expected = "ROI layer 'bad': shape 'roi2' is a 'ellipse'; ROIs can be: rectangle, polygon"
+    assert measuring.error.value == polarising.error.value == expected
+    assert measuring.worker is None and polarising.worker is None

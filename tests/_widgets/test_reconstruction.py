@@ -9,6 +9,7 @@ from qtpy.QtCore import Qt
 
 from napari_skinps._widgets.reconstruction import ReconstructionWidget
 from napari_skinps._napari.layers import acquisition_layers
+from napari_skinps.reconstruction.photometric_stereo import PS_METHOD_CHOICES
 from napari_skinps.reconstruction.pipeline import INTEGRATOR_CHOICES
 
 TIMEOUT_MS = 60_000
@@ -35,6 +36,7 @@ def test_dock_reconstructs_the_sphere(make_napari_viewer, qtbot, sphere_file, sp
     assert [c for c, b in dock.channel_boxes.items() if b.enabled] == ["red", "green", "blue", "grey"]
     assert dock.selected_channels() == ["red", "green", "blue"]
     assert tuple(dock.integrator.choices) == INTEGRATOR_CHOICES and dock.integrator.value == "auto"
+    assert tuple(dock.ps_method.choices) == PS_METHOD_CHOICES and dock.ps_method.value == "lsq"
     dock.channel_boxes["blue"].native.setChecked(False)
 
     _run(qtbot, dock)
@@ -63,8 +65,10 @@ def test_dock_reconstructs_the_sphere(make_napari_viewer, qtbot, sphere_file, sp
     n_layers = len(viewer.layers)
     old = viewer.layers["height red"].data
     dock.integrator.value = "fft"
+    dock.ps_method.value = "robust"
     _run(qtbot, dock)
     assert dock.reconstruction["red"].integrator == "fft"
+    assert dock.reconstruction.parameters["ps_method"] == "robust"  # the combo reaches the pipeline
     assert len(viewer.layers) == n_layers
     assert viewer.layers["height red"].data is not old
 

@@ -83,6 +83,17 @@ def test_dock_registers_overlays_and_fills_table(setup, qtbot):
     assert dock.table.rowCount() == 2
     cells = {dock.table.item(i, 1).text(): float(dock.table.item(i, 2).text()) for i in range(2)}
     assert 1.5 < cells["red"] < 3.0 and cells["green"] > 3 * cells["red"]
+    # loading again: the same layer, back at the reference's own pixel grid (no rotation), the user's colormap
+    # kept; registering again updates the error layer in place
+    ref_layer.colormap = "gray"
+    load(qtbot, dock, tmp_path / "ref.tif")
+    assert viewer.layers[REFERENCE_LAYER] is ref_layer and ref_layer.colormap.name == "gray"
+    np.testing.assert_allclose(ref_layer.rotate, np.eye(2), atol=1e-12)
+    assert tuple(ref_layer.scale) == pytest.approx((RPS, RPS)) and tuple(ref_layer.translate) == (0.0, 0.0)
+    click_and_wait(qtbot, dock, dock.run_button)
+    assert viewer.layers["height error red (vs reference)"] is err_layer
+    assert tuple(err_layer.scale) == pytest.approx(tuple(ref_layer.scale))
+    np.testing.assert_allclose(err_layer.rotate, ref_layer.rotate)
     viewer.reset_view()
     assert nonblank(viewer.screenshot(canvas_only=True))
 

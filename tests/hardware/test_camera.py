@@ -248,15 +248,12 @@ def test_simulated_exposure_is_linear_and_saturates_at_the_bit_depth():
             assert (image == top).mean() > 0.9  # all but the cast shadows
 
 
-def test_simulated_grab_is_fast_and_deterministic():
+def test_simulated_grab_is_deterministic():
+    # how long a grab takes: benchmarks/bench_simulator.py, not a test
     with SimulatedCamera(SMALL, seed=5) as cam:
         cam.lit = {(0, "red")}
-        times = []
         for _ in range(30):
-            t0 = time.perf_counter()
             cam.grab(3000)
-            times.append(time.perf_counter() - t0)
-        assert np.median(times) < 0.010, times
         first = cam.grab(3000).image
     with SimulatedCamera(SMALL, seed=5) as again:
         again.lit = {(0, "red")}

@@ -24,6 +24,7 @@ Shared parts
     _jobs              the Reconstruction dock's worker bodies (Qt-free)
     _capture_jobs      the Capture dock's worker bodies (Qt-free)
     _calibration_jobs  the Calibration dock's worker bodies (Qt-free)
+    _interreflection_jobs  the Interreflection correction dock's worker bodies (Qt-free)
     _calibration_inputs, _calibration_lights, _calibration_rig, _calibration_scale   rows of the Calibration dock
     viewer3d           the PyVista 3D window
     launch             open napari on an acquisition with the Reconstruction dock (``skinps view``)

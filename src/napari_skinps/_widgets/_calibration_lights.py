@@ -18,7 +18,7 @@ __all__ = ["LightSteps"]
 
 
 class LightSteps:
-    """Chrome- and matte-sphere widgets of a :class:`~._widgets.calibration.CalibrationWidget`."""
+    """Chrome- and matte-sphere widgets of a :class:`~.calibration.CalibrationWidget`."""
 
     def __init__(self, dock):
         self.dock = dock

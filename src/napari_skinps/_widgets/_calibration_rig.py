@@ -23,7 +23,7 @@ __all__ = ["RigSteps"]
 
 
 class RigSteps:
-    """Crosstalk and flat-field widgets of a :class:`~._widgets.calibration.CalibrationWidget`."""
+    """Crosstalk and flat-field widgets of a :class:`~.calibration.CalibrationWidget`."""
 
     def __init__(self, dock):
         self.dock = dock

@@ -18,7 +18,7 @@ RULER_LAYER = "ruler"
 
 
 class ScaleSteps:
-    """Ruler and checkerboard widgets of a :class:`~._widgets.calibration.CalibrationWidget`."""
+    """Ruler and checkerboard widgets of a :class:`~.calibration.CalibrationWidget`."""
 
     def __init__(self, dock):
         self.dock = dock

@@ -17,7 +17,7 @@ def _compatible(layer, data, kwargs: dict, layer_type: str) -> bool:
     return layer_type == "surface"
 
 
-def _update(layer, data, kwargs: dict, layer_type: str) -> None:
+def _update(layer, data, kwargs: dict, layer_type: str, restyle=()) -> None:
     if layer_type == "surface":
         layer.vertex_colors = None  # the vertex count may change with the data
         layer.data = data
@@ -25,21 +25,24 @@ def _update(layer, data, kwargs: dict, layer_type: str) -> None:
             layer.vertex_colors = kwargs["vertex_colors"]
     else:
         layer.data = data
-    for key in ("scale", "translate"):
+    for key in ("scale", "rotate", "translate", *(k for k in restyle if k != "contrast_limits")):
         if key in kwargs:
             setattr(layer, key, kwargs[key])
-    if "contrast_limits" in kwargs and not getattr(layer, "rgb", False):
+    if "contrast_limits" in kwargs and (not getattr(layer, "rgb", False) or "contrast_limits" in restyle):
         layer.contrast_limits_range = kwargs["contrast_limits"]
         layer.contrast_limits = kwargs["contrast_limits"]
     layer.metadata = kwargs.get("metadata", {})
 
 
-def add_or_update_layers(viewer, layer_data: list[tuple], *, owner: str | None = None) -> list:
+def add_or_update_layers(viewer, layer_data: list[tuple], *, owner: str | None = None, restyle=()) -> list:
     """Show ``(data, kwargs, layer_type)`` tuples in ``viewer``; returns the layers.
 
-    A layer whose name already exists gets the new data, scale, contrast and metadata (its visibility and
-    other display settings stay as the user left them); when it cannot take the data (other layer type, RGB
-    vs. grey, other dimensionality) it is replaced at the same position in the layer list.
+    A new layer gets all of ``kwargs`` (colormap, opacity, visibility, ...). A layer whose name already exists
+    gets the new data, scale, rotate, translate, contrast (of a grey image) and metadata; its visibility and
+    other display settings stay as the user left them, except the ``kwargs`` keys named in ``restyle`` (e.g.
+    ``("contrast_limits", "gamma")`` for a layer displayed like another one; ``contrast_limits`` then applies to
+    RGB too). When it cannot take the data (other layer type, RGB vs. grey, other dimensionality) it is replaced
+    at the same position in the layer list.
 
     ``owner`` (e.g. the acquisition's label) is stored in each layer's metadata (:data:`OWNER_KEY`). A layer of
     that name that belongs to *another* owner is never replaced: the new layer is named ``"<name> [<owner>]"``
@@ -59,7 +62,7 @@ def add_or_update_layers(viewer, layer_data: list[tuple], *, owner: str | None =
                 kwargs["name"] = name
         old = viewer.layers[name] if name in viewer.layers else None
         if old is not None and _compatible(old, data, kwargs, layer_type):
-            _update(old, data, kwargs, layer_type)
+            _update(old, data, kwargs, layer_type, restyle)
             out.append(old)
             continue
         new = Layer.create(data, kwargs, layer_type)

@@ -31,6 +31,7 @@ from ._calibration_lights import LightSteps
 from ._calibration_rig import RigSteps
 from ._calibration_scale import ScaleSteps
 from ._coords import to_pixels
+from ._layer_update import add_or_update_layers
 from ._worker import WorkerDockMixin, disconnect_quietly
 
 __all__ = ["CalibrationWidget"]
@@ -265,15 +266,11 @@ class CalibrationWidget(WorkerDockMixin, QWidget):
             for j, text in enumerate((name, f"{before:.2f}", f"{after:.2f}")):
                 self.table.setItem(i, j, QTableWidgetItem(text))
         img = self.image.value
-        name = img.name + CORRECTED_SUFFIX
         # the corrected image stays linear (as the chart image) and is displayed like it: same contrast and gamma
-        display = {"contrast_limits": img.contrast_limits, "gamma": img.gamma}
-        if name in self.viewer.layers:
-            self.viewer.layers[name].data = corrected
-            self.viewer.layers[name].contrast_limits, self.viewer.layers[name].gamma = display.values()
-        else:
-            self.viewer.add_image(corrected, name=name, rgb=True, scale=img.scale, translate=img.translate,
-                                  **display)
+        display = {"contrast_limits": tuple(img.contrast_limits), "gamma": img.gamma}
+        kwargs = {"name": img.name + CORRECTED_SUFFIX, "rgb": True, "scale": tuple(img.scale),
+                  "translate": tuple(img.translate), **display}
+        add_or_update_layers(self.viewer, [(corrected, kwargs, "image")], restyle=tuple(display))
         self.store(res, self.delta_e, "colour correction fitted")
 
     def balance(self, *_):

@@ -1,7 +1,7 @@
 """The "Capture" dock: connect the LED controller (or the simulator) and a camera, preview, capture, abort.
 
 A thin view over :mod:`._capture_jobs` (``hardware.rig.open_rig``, ``hardware.sequence.capture``,
-``layers.acquisition_layers``), each run in a napari thread worker (:class:`._worker.WorkerDockMixin`) so the UI
+``_napari.layers.acquisition_layers``), each run in a napari thread worker (:class:`._worker.WorkerDockMixin`) so the UI
 never freezes. The captured
 acquisition is added as layers carrying it in their metadata, so the Reconstruction dock lists it.
 """
@@ -18,7 +18,7 @@ from qtpy.QtWidgets import QVBoxLayout, QWidget
 
 from ..acquisition import CHANNELS
 from ..errors import SkinpsError
-from ..hardware.camera import camera_backends
+from ..hardware.camera import DEFAULT_BACKEND, camera_backends
 from ..hardware.capture_records import DEFAULT_EXPOSURES_US, CapturePlan, capture_metadata
 from ..hardware.protocol import MAX_EXPOSURE_US
 from ..hardware.rig import SIMULATOR, list_controller_ports, load_capture_calibration
@@ -57,7 +57,7 @@ class CaptureWidget(WorkerDockMixin, QWidget):
 
         self.port = ComboBox(label="controller", choices=list_controller_ports(), value=SIMULATOR)
         self.refresh_button = PushButton(text="Rescan ports")
-        self.camera = ComboBox(label="camera", choices=camera_backends(), value="simulated")
+        self.camera = ComboBox(label="camera", choices=camera_backends(), value=DEFAULT_BACKEND)
         self.camera_device = LineEdit(label="camera device", value="",
                                       tooltip="opencv: index (0) or path; replay: folder or .skinps.tif")
         self.calibration = FileEdit(label="calibration", mode="r", filter="*.skinps.tif *.json", value="")

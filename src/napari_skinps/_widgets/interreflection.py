@@ -2,12 +2,12 @@
 
 The input is a reconstruction result with red, green and blue: one the Reconstruction dock made (its normals
 layers carry it, layer metadata ``RECONSTRUCTION_KEY``) or a ``skinps reconstruct`` output folder. The chosen
-method runs in a thread worker (:func:`correction_job`, Qt-free); it adds ``height corrected (<method>)`` and
-``difference (corrected − red)`` layers with the pixel size as scale, and plots a before/after profile across
-the wrinkle the correction deepened most. For the segmentation method, *Calibrate w* chooses the weight that
-best matches a reference height layer (another device's, on its own grid: registered first), see
-:mod:`napari_skinps.interreflection.weight_calibration`. *Save…* writes the output folder ``skinps correct``
-writes. Choices come from the registries, defaults from the settings records.
+method runs in a thread worker (:func:`._interreflection_jobs.correction_job`, Qt-free); it adds ``height
+corrected (<method>)`` and ``difference (corrected − red)`` layers with the pixel size as scale, and plots a
+before/after profile across the wrinkle the correction deepened most. For the segmentation method, *Calibrate w*
+chooses the weight that best matches a reference height layer (another device's, on its own grid: registered
+first), see :mod:`napari_skinps.interreflection.weight_calibration`. *Save…* writes the output folder ``skinps
+correct`` writes. Choices come from the registries, defaults from the settings records.
 """
 
 from __future__ import annotations
@@ -17,21 +17,19 @@ from pathlib import Path
 import numpy as np
 from magicgui.widgets import CheckBox, ComboBox, Container, FloatSpinBox, Label, ProgressBar, PushButton
 
-from .._napari.layers import CHANNEL_KEY, HEIGHT_COLORMAP, KIND_KEY, RECONSTRUCTION_KEY
-from ..interreflection.correction import CORRECTION_METHODS, SegmentationParams, profile_line_across_wrinkle
-from ..interreflection.gradient_spread import SPREAD_PATHS, GradientSpreadParams
-from ..interreflection.workflow import (CorrectionSettings, WeightReference, assumption_warning,
-                                   calibrate_reconstruction_weight, run_correction)
+from .._napari.layers import KIND_KEY, RECONSTRUCTION_KEY
+from ..interreflection.correction import CORRECTION_METHODS, SegmentationParams
+from ..interreflection.gradient_spread import OPTIMISED_CG_ITERATIONS, SPREAD_PATHS, GradientSpreadParams
+from ..interreflection.workflow import CorrectionSettings, WeightReference, assumption_warning
 from ..reconstruction.pipeline import INTEGRATOR_CHOICES
 from ._coords import pixel_size_of
+from ._interreflection_jobs import calibration_job, correction_job
 from ._layer_update import OWNER_KEY, add_or_update_layers
 from ._plot_base import PlotDock
 from ._worker import WorkerDockMixin, disconnect_quietly
 
-__all__ = ["InterreflectionWidget", "calibration_job", "correction_job", "correction_layers"]
+__all__ = ["InterreflectionWidget"]
 
-#: CG iterations of the "optimise t" box (the integrability term on; docs/interreflection.md, ablation).
-OPTIMISED_CG_ITERATIONS = 4
 _SPREAD, _SEG = GradientSpreadParams(), SegmentationParams()
 
 
@@ -47,43 +45,6 @@ def _reconstructions(viewer) -> list[tuple[str, object, object]]:
     labels = [label for label, _, _ in out]
     return [(f"{label} ({i + 1})" if labels.count(label) > 1 else label, rec, ly)
             for i, (label, rec, ly) in enumerate(out)]
-
-
-def correction_layers(run) -> list[tuple]:
-    """Layer-data tuples of a :class:`~napari_skinps.interreflection.workflow.CorrectionRun`: the corrected height
-    and the difference corrected − red (symmetric limits, 0 = unchanged)."""
-    res = run.result
-    ps = res.params["pixel_size_mm"]
-    d = res.difference_mm
-    lim = float(np.nanpercentile(np.abs(d), 99.5)) or 1e-6
-    base = {"unit": "mm", "pixel_size_mm": ps}
-    return [(res.height_mm, {"name": f"height corrected ({res.params['method']})", "scale": (ps, ps),
-                             "colormap": HEIGHT_COLORMAP,
-                             "metadata": {KIND_KEY: "height", CHANNEL_KEY: "corrected", "correction": res.params,
-                                          **base}}, "image"),
-            (d, {"name": "difference (corrected − red)", "scale": (ps, ps), "colormap": "RdBu",
-                 "contrast_limits": (-lim, lim), "metadata": {KIND_KEY: "height_difference", **base}}, "image")]
-
-
-def correction_job(reconstruction, settings: CorrectionSettings, labels=None):
-    """Worker body (Qt-free): correction, before/after profile across the most corrected wrinkle, layers.
-
-    Returns ``(CorrectionRun, HeightProfile, layer_data)``.
-    """
-    from ..roughness.profiles import sample_profile
-
-    run = run_correction(reconstruction, settings, labels=labels)
-    res = run.result
-    ps = res.params["pixel_size_mm"]
-    red = res.diagnostics["height_red_mm"]  # after = red + the difference (0 where nothing changed)
-    line = profile_line_across_wrinkle(res.difference_mm, red, pixel_size_mm=ps)
-    prof = sample_profile({"red": red, "corrected": red + res.difference_mm}, line, pixel_size_mm=ps)
-    return run, prof, correction_layers(run)
-
-
-def calibration_job(reconstruction, reference: WeightReference, settings: CorrectionSettings, labels=None):
-    """Worker body (Qt-free): the segmentation weight against a reference → ``(WeightCalibration, Registration)``."""
-    return calibrate_reconstruction_weight(reconstruction, reference, settings=settings, labels=labels)
 
 
 class InterreflectionWidget(WorkerDockMixin, PlotDock):
@@ -208,7 +169,7 @@ class InterreflectionWidget(WorkerDockMixin, PlotDock):
         """The chosen method's parameters from the boxes."""
         if self.method.value == "segmentation":
             return {"mask_growth": self.growth.value, "weight": self.weight.value}
-        return {"path": self.path.value, "t0": self.t0.value, "t_bounds": (0.0, self.t_max.value),
+        return {"path": self.path.value, "t0": self.t0.value, "t_bounds": (_SPREAD.t_bounds[0], self.t_max.value),
                 "closeness": self.closeness.value, "smoothness_mm": self.smooth.value,
                 "spread_cutoff_mm": self.cutoff.value,
                 "cg_maxiter": OPTIMISED_CG_ITERATIONS if self.optimise.value else 0}

@@ -5,23 +5,29 @@ from __future__ import annotations
 __all__ = ["open_viewer"]
 
 
-def open_viewer(acq, *, run: bool = True, integrator: str = "auto", robust: bool = False,
-                open_3d: bool = False, show: bool = True):
+def open_viewer(acq, *, run: bool = True, integrator: str | None = None, ps_method: str | None = None,
+                robust: bool = False, open_3d: bool = False, show: bool = True):
     """A napari viewer showing ``acq``, the Reconstruction dock docked, optionally already reconstructing.
 
-    When ``run``, the dock's reconstruction starts in its worker thread; with ``open_3d`` the PyVista window
-    of the height opens once it is done. Returns ``(viewer, dock)``; the caller runs ``napari.run()``.
+    ``integrator`` and ``ps_method`` set the dock's choices (default: those of
+    :class:`~napari_skinps.reconstruction.pipeline.ReconstructionSettings`; ``robust=True`` is
+    ``ps_method="robust"``). When ``run``, the dock's reconstruction starts in its worker thread; with
+    ``open_3d`` the PyVista window of the height opens once it is done. Returns ``(viewer, dock)``; the caller
+    runs ``napari.run()``.
     """
     import napari
 
     from .._napari.layers import acquisition_layers
+    from ..reconstruction.pipeline import ReconstructionSettings
     from ._layer_update import add_or_update_layers
 
+    chosen = {k: v for k, v in (("integrator", integrator), ("ps_method", ps_method)) if v is not None}
+    settings = ReconstructionSettings(robust=robust, **chosen)  # validated before napari opens; defaults filled in
     viewer = napari.Viewer(title=f"napari-skinps — {acq.metadata.subject_id or 'acquisition'}", show=show)
     add_or_update_layers(viewer, acquisition_layers(acq))
     _, dock = viewer.window.add_plugin_dock_widget("napari-skinps", "Reconstruction")
-    dock.integrator.value = integrator
-    dock.robust.value = robust
+    dock.integrator.value = settings.integrator
+    dock.ps_method.value = settings.ps_method
     if run:
         dock.run()
         if dock.worker is not None:

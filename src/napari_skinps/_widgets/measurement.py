@@ -10,9 +10,11 @@ erase / fill tools (undoable with Ctrl+Z). "Measure" reads the Labels layer's *c
 count, and stores the per-wrinkle table as the layer's ``features`` (``index`` = label value, shown in the status
 bar on hover).
 
-Seeds (Points layer) and ROIs (Shapes layer: rectangles and polygons) are mapped to the height layer's pixels
-through ``scale`` and ``translate``. ROIs restrict detection (to their union) and are the evaluation areas of
-the measurement; without ROIs the whole map is one ROI ``"map"``. The pixel size is the height layer's ``scale``
+Seeds (Points layer) and ROIs (Shapes layer: rectangles and polygons, read by :func:`._coords.shapes_rois` as in
+the other docks: named by the ``name`` feature, else ``roi1``, ``roi2``, …; other shapes are refused) are mapped to
+the height layer's pixels through ``scale`` and ``translate``. ROIs restrict detection (to their union) and are
+the evaluation areas of the measurement; without ROIs (no layer, or an empty one) the whole map is one ROI
+``"map"``. The pixel size is the height layer's ``scale``
 (cross-checked with ``metadata["pixel_size_mm"]`` when present, :func:`._coords.pixel_size_of`).
 """
 
@@ -29,18 +31,18 @@ from qtpy.QtWidgets import (QAbstractItemView, QFileDialog, QTableWidget, QTable
 
 from ..errors import UsageError
 from .._napari.layers import ACQUISITION_KEY, CHANNEL_KEY, KIND_KEY
-from ..roi import ROI, roi_masks
+from ..roi import roi_masks
 from ..roughness.measurement import FORM_CHOICES, MEMBERSHIP_RULES, MeasurementSettings
 from ..roughness.workflow import HeightSource, MeasurementOutputs, detect_wrinkles, run_measurement
 from ..wrinkles.segmentation import SEGMENTATION_METHODS, SegmentationError, SegmentationParams
-from ._coords import pixel_size_of, to_pixels
+from ._coords import pixel_size_of, shapes_rois, to_pixels
+from ._layer_update import OWNER_KEY, add_or_update_layers
 from ._worker import WorkerDockMixin, disconnect_quietly
 
 __all__ = ["MeasurementWidget"]
 
 #: layer metadata kind of the wrinkle Labels layer
 LABELS_KIND = "wrinkle_labels"
-ROI_TYPES = ("rectangle", "polygon")
 
 
 #: what None means for the optional segmentation parameters (shown as "0 = …")
@@ -84,7 +86,7 @@ class MeasurementWidget(WorkerDockMixin, QWidget):
                               tooltip="optional Points layer: only the wrinkles under the points are detected")
         self.rois = ComboBox(label="ROIs", choices=self._layer_choices("Shapes"), nullable=True,
                              tooltip="optional Shapes layer: rectangles / polygons restrict detection and are "
-                                     "the measurement areas")
+                                     "the measurement areas (named by a 'name' feature); empty: the whole map")
         self.labels = ComboBox(label="wrinkle labels", choices=self._layer_choices("Labels"), nullable=True,
                                tooltip="Labels layer measured (edit it with napari's paint / erase tools)")
         self.form = ComboBox(label="form removal", choices=list(FORM_CHOICES), value=defaults.form)
@@ -207,15 +209,8 @@ class MeasurementWidget(WorkerDockMixin, QWidget):
             raise UsageError(f"height layer {layer.name!r} has no pixel size (scale 1 and no "
                              f"metadata['pixel_size_mm']); measurements are in mm and need a calibrated map")
         z = np.asarray(layer.data, dtype=np.float32)
-        rois = []
-        shapes = self.rois.value
-        if shapes is not None:
-            kept = [(v, t) for v, t in zip(shapes.data, shapes.shape_type) if t in ROI_TYPES]
-            if not kept:
-                raise UsageError(f"ROI layer {shapes.name!r} has no rectangle or polygon; draw one or choose "
-                                 f"no ROI layer to measure the whole map")
-            rois = [ROI(to_pixels(v, shapes, layer), kind=t, name=f"roi{i + 1}") for i, (v, t) in enumerate(kept)]
-            roi_masks(rois, z.shape)  # RoiError (a ValueError) now if one is empty or outside the map
+        rois = shapes_rois(self.rois.value, layer)  # RoiError (a ValueError) for an ellipse, line or path
+        roi_masks(rois, z.shape)  # RoiError now if one is empty or outside the map
         return layer, HeightSource(z, float(px), metadata=self._metadata(), description=layer.name), rois
 
     def _seeds_px(self, layer):
@@ -259,21 +254,14 @@ class MeasurementWidget(WorkerDockMixin, QWidget):
 
     def _on_detected(self, height_layer, labels, px) -> None:
         name = "wrinkles" + (f" {ch}" if (ch := height_layer.metadata.get(CHANNEL_KEY)) else "")
-        owner = height_layer.metadata.get("skinps_owner")  # another acquisition's result (see _layer_update)
-        if owner and height_layer.name.endswith(f"[{owner}]"):
-            name += f" [{owner}]"
         meta = {KIND_KEY: LABELS_KIND, "source_layer": height_layer.name,
                 "pixel_size_mm": px, "method": self.method.value}
-        old = self.viewer.layers[name] if name in self.viewer.layers else None
-        if old is not None and _kind(old) == "Labels" and old.data.shape == labels.shape:
-            old.data = labels
-            old.metadata = meta
-            layer = old
-        else:
-            if old is not None:
-                self.viewer.layers.remove(old)
-            layer = self.viewer.add_labels(labels, name=name, scale=tuple(height_layer.scale),
-                                           translate=tuple(height_layer.translate), opacity=0.5, metadata=meta)
+        # the height's owner (acquisition): another acquisition's wrinkles are not overwritten (see _layer_update)
+        layer, = add_or_update_layers(
+            self.viewer, [(labels, {"name": name, "scale": tuple(height_layer.scale),
+                                    "translate": tuple(height_layer.translate), "opacity": 0.5, "metadata": meta},
+                           "labels")], owner=height_layer.metadata.get(OWNER_KEY))
+        name = layer.name
         self.labels.value = layer
         self.status.value = (f"{int(labels.max())} wrinkle(s) in {name!r}; correct them with the paint / erase "
                              f"tools (Ctrl+Z undoes), then Measure")

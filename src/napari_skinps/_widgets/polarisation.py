@@ -3,7 +3,7 @@ runs).
 
 Pick an acquisition layer whose acquisition has parallel and crossed images (``Acquisition.polariser``) and, for
 the Umov table, a Shapes layer of regions (rectangles or polygons, drawn over the image; each shape is one ROI,
-named by its ``name`` feature/property when present). "Separate" runs
+read by :func:`._coords.shapes_rois` as in the other docks). "Separate" runs
 :func:`~napari_skinps.polarisation.workflow.run_polarisation` (separation, Umov table and fits) in a thread
 worker and adds ``specular <ch>``, ``diffuse <ch>`` and ``DOP <ch>`` (one plane per light) with the pixel size as
 scale. "Shape from specular" runs :func:`~napari_skinps.polarisation.workflow.specular_channel` with the chosen
@@ -26,35 +26,14 @@ from ..polarisation.specular_shape import LIGHT_MODES, SPECULAR_MODELS
 from ..polarisation.workflow import (LOBE_SOURCES, PolarisationSettings, run_polarisation, specular_channel,
                                      umov_summary)
 from ..reconstruction.integration import INTEGRATORS
-from ..roi import RoiError, roi_masks, rois_from_shapes
-from ._coords import to_pixels
+from ..roi import RoiError, roi_masks
+from ._coords import shapes_rois
 from ._layer_update import add_or_update_layers
 from ._worker import WorkerDockMixin, disconnect_quietly
 
-__all__ = ["PolarisationWidget", "separation_layers", "shape_layers", "shapes_rois"]
+__all__ = ["PolarisationWidget", "separation_layers", "shape_layers"]
 
 _DEFAULTS = PolarisationSettings()
-
-
-def shapes_rois(shapes_layer, image_layer) -> list:
-    """ROIs (:class:`napari_skinps.roi.ROI`, in ``image_layer``'s pixels) of a Shapes layer; ``[]`` without one.
-
-    Each shape is mapped to the image's pixels through both layers' ``scale`` and ``translate``
-    (:func:`._coords.to_pixels`); it is named by the layer's ``name`` feature when present, else ``"roi <i>"``.
-
-    Raises
-    ------
-    RoiError
-        A shape that is not a rectangle or polygon.
-    """
-    if shapes_layer is None or len(shapes_layer.data) == 0:
-        return []
-    feats = getattr(shapes_layer, "features", None)
-    n = len(shapes_layer.data)
-    names = ([str(v) for v in feats["name"]] if feats is not None and "name" in feats
-             else [f"roi {i + 1}" for i in range(n)])
-    pixels = [to_pixels(v, shapes_layer, image_layer) for v in shapes_layer.data]
-    return rois_from_shapes(pixels, shapes_layer.shape_type, names=names)  # already in pixels: scale 1
 
 
 def _image(data, name, scale, translate, metadata, **kwargs) -> tuple:

@@ -1,8 +1,8 @@
 """The "Reconstruction" dock: pick an acquisition, channels and integrator, run, see the layers and errors.
 
-A thin view over :func:`._jobs.reconstruct_job` (``pipeline.reconstruct`` + ``layers.reconstruction_layers`` +
-``pipeline.evaluate``, run in a napari thread worker so the UI stays responsive); same-named layers are
-updated in place.
+A thin view over :func:`._jobs.reconstruct_job` (``reconstruction.pipeline.reconstruct`` +
+``_napari.layers.reconstruction_layers`` + ``reconstruction.pipeline.evaluate``, run in a napari thread worker so
+the UI stays responsive); same-named layers are updated in place.
 """
 
 from __future__ import annotations
@@ -17,6 +17,7 @@ from qtpy.QtWidgets import QFileDialog, QVBoxLayout, QWidget
 from ..acquisition import CHANNELS, DERIVED_GREY
 from .._napari.layers import ACQUISITION_KEY, GROUP_KEY, KIND_KEY, auto_z_exaggeration
 from ..errors import SkinpsError
+from ..reconstruction.photometric_stereo import PS_METHOD_CHOICES
 from ..reconstruction.pipeline import INTEGRATOR_CHOICES, ReconstructionSettings, summary_text
 from ._jobs import Cancelled, cancellable, load_job, reconstruct_job
 from ._coords import pixel_size_of
@@ -59,7 +60,11 @@ class ReconstructionWidget(WorkerDockMixin, QWidget):
                                    value=ReconstructionSettings.integrator,
                                    tooltip="auto: masked least squares (lsq) when the mask leaves pixels out, "
                                            "else dct; fft: Frankot–Chellappa; dct: Poisson (Neumann)")
-        self.robust = CheckBox(text="robust estimator (shadows, highlights)", value=ReconstructionSettings.robust)
+        # the estimators' registry (canonical names): methods added there appear here
+        self.ps_method = ComboBox(label="PS estimator", choices=PS_METHOD_CHOICES,
+                                  value=ReconstructionSettings.ps_method,
+                                  tooltip="lsq: least squares; robust: trimmed least squares + Tukey IRLS (many "
+                                          "lights with shadows and highlights)")
         self.run_button = PushButton(text="Run")
         self.cancel_button = PushButton(text="Cancel", enabled=False,
                                         tooltip="stop after the step that is running (nothing is added)")
@@ -76,7 +81,7 @@ class ReconstructionWidget(WorkerDockMixin, QWidget):
         channel_row.margins = (0, 0, 0, 0)
         self._form = Container(widgets=[
             self.acquisition, self.open_button, Label(value="channels"), channel_row, self.integrator,
-            self.robust, Container(widgets=[self.run_button, self.cancel_button], layout="horizontal",
+            self.ps_method, Container(widgets=[self.run_button, self.cancel_button], layout="horizontal",
                                    labels=False), self.progress, self.status, self.results, self.error,
             self.view3d_button])
         layout = QVBoxLayout(self)
@@ -138,7 +143,7 @@ class ReconstructionWidget(WorkerDockMixin, QWidget):
             self.load(path)
 
     def load(self, path):
-        """Read an acquisition (``io.load_acquisition``; ``filenames.txt`` opens its DiLiGenT folder)."""
+        """Read an acquisition (``io.native.load_acquisition``; ``filenames.txt`` opens its DiLiGenT folder)."""
         from pathlib import Path
 
         from napari.qt.threading import create_worker
@@ -168,7 +173,7 @@ class ReconstructionWidget(WorkerDockMixin, QWidget):
             return
         try:
             settings = ReconstructionSettings(channels=tuple(channels), integrator=self.integrator.value,
-                                              robust=self.robust.value)
+                                              ps_method=self.ps_method.value)
         except SkinpsError as exc:
             self._show_error(str(exc))
             return

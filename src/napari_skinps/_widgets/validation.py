@@ -19,6 +19,7 @@ from ..errors import UsageError
 from .._napari.layers import CHANNEL_KEY, GROUP_KEY, KIND_KEY
 from ..validation.workflow import COARSE_CHOICES, ICP_CHOICES, ValidationSettings
 from ._coords import pixel_size_of
+from ._layer_update import add_or_update_layers
 from ._worker import WorkerDockMixin, disconnect_quietly
 
 __all__ = ["ValidationWidget"]
@@ -127,9 +128,9 @@ class ValidationWidget(WorkerDockMixin, QWidget):
                   "opacity": 0.6, "blending": "translucent",
                   "contrast_limits": tuple(np.percentile(finite, [1, 99])) if finite.size else (0, 1),
                   "metadata": {KIND_KEY: "reference_height", "pixel_size_mm": px, "unit": "mm"}}
-        if REFERENCE_LAYER in self.viewer.layers:
-            self.viewer.layers.remove(REFERENCE_LAYER)
-        self.viewer.add_image(height, name=REFERENCE_LAYER, **kwargs)
+        # a reloaded reference replaces the data and drops the last registration's transform (scale, rotate,
+        # translate); the user's colormap and opacity stay
+        add_or_update_layers(self.viewer, [(height, {"name": REFERENCE_LAYER, **kwargs}, "image")])
         self.status.value = f"reference {height.shape[1]} × {height.shape[0]} px at {px:g} mm"
 
     def add_marker_layers(self, *_):
@@ -208,10 +209,9 @@ class ValidationWidget(WorkerDockMixin, QWidget):
         err = result.comparisons[self._registered_on].height_error_mm
         name = f"height error {self._registered_on[1]} (vs reference)"
         lim = float(np.nanpercentile(np.abs(err), 99)) or 1e-3
-        if name in self.viewer.layers:
-            self.viewer.layers.remove(name)
-        self.viewer.add_image(err, name=name, colormap="coolwarm", contrast_limits=(-lim, lim), **transform,
-                              metadata={KIND_KEY: "reference_error", "unit": "mm"})
+        kwargs = {"name": name, "colormap": "coolwarm", "contrast_limits": (-lim, lim), **transform,
+                  "metadata": {KIND_KEY: "reference_error", "unit": "mm"}}
+        add_or_update_layers(self.viewer, [(err, kwargs, "image")])
         self._fill_table(result)
         self.status.value = (f"registered: rotation {reg.rotation_deg:.2f}°, scale {reg.scale:.4f}, tilt "
                              f"{reg.tilt_deg:.2f}°, ICP {reg.iterations} it., RMS {reg.rms_mm * 1000:.2f} µm")

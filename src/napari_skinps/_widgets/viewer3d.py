@@ -14,7 +14,7 @@ from __future__ import annotations
 import numpy as np
 from qtpy.QtCore import QEvent, QObject
 
-from .._napari.layers import height_surface
+from .._napari.layers import LayerError, height_surface
 
 __all__ = ["Viewer3DWindows", "height_mesh", "open_3d_view"]
 
@@ -45,7 +45,7 @@ def height_mesh(height: np.ndarray, *, pixel_size_mm: float | None = None, color
     vertices, faces, _, vcolors, _ = height_surface(height, pixel_size_mm=pixel_size_mm, colors=colors,
                                                     max_vertices=max_vertices, z_exaggeration=z_exaggeration)
     if len(faces) == 0:
-        raise ValueError("height map has no 2×2 block of finite pixels to draw")
+        raise LayerError("height map has no 2×2 block of finite pixels to draw")
     points = np.column_stack([vertices[:, 2], -vertices[:, 1], vertices[:, 0]])
     cells = np.column_stack([np.full(len(faces), 3, dtype=np.int64), faces]).ravel()
     mesh = pv.PolyData(points, cells)

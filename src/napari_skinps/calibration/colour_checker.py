@@ -105,7 +105,7 @@ def reference_srgb_linear() -> np.ndarray:
     cc = _chart_data()
     names = tuple(cc.data.keys())
     if names != PATCH_NAMES:  # pragma: no cover (a colour-science data change)
-        raise RuntimeError(f"colour-science {CHART_EDITION!r} patch names changed: {names}")
+        raise ChartError(f"colour-science {CHART_EDITION!r} patch names changed: {names}")
     XYZ = colour.xyY_to_XYZ(np.array(list(cc.data.values())))
     return colour.XYZ_to_RGB(XYZ, "sRGB", illuminant=cc.illuminant, chromatic_adaptation_transform="Bradford",
                              apply_cctf_encoding=False)

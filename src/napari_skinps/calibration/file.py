@@ -37,7 +37,7 @@ corrected unsaturated value / 0.98 (:meth:`Acquisition.saturated`'s threshold); 
 saturated in one mixed channel counts as saturated in all of them.
 
 Flat-field gains have mean 1 over the target per light and channel, so light intensities (e.g. from a matte
-sphere, :func:`~napari_skinps.calibration.lights.light_intensities_from_matte_sphere`) refer to the mean
+sphere, :func:`~napari_skinps.calibration.intensities.light_intensities_from_matte_sphere`) refer to the mean
 irradiance over the field.
 """
 
@@ -53,6 +53,7 @@ from pathlib import Path
 
 import numpy as np
 
+from ..errors import InputNotFoundError, OutputExistsError
 from ..acquisition import Acquisition
 from .exposure import Crosstalk, ExposureBalance, unmix
 from .flatfield import FlatField, correct_flat_field
@@ -214,13 +215,14 @@ def write_calibration(cal: Calibration, path: str | os.PathLike, *, overwrite: b
     -------
     Path
     """
+    from ..io.jsonio import json_text
     from ..io.native import atomic_write
 
     path = Path(path)
     if path.suffix.lower() != ".json":
         raise CalibrationError(f"calibration file {path} must end in .json")
     if path.exists() and not overwrite:  # before the flat field is written: a refusal leaves nothing behind
-        raise FileExistsError(f"{path} exists; refusing to overwrite it (pass overwrite=True / --overwrite)")
+        raise OutputExistsError(f"{path} exists; refusing to overwrite it (pass overwrite=True / --overwrite)")
     flat_name = None
     if cal.flat_field is not None:
         flat_name = f"{path.stem}.flatfield-{_gain_sha(cal.flat_field.gain)[:12]}.npz"
@@ -229,9 +231,9 @@ def write_calibration(cal: Calibration, path: str | os.PathLike, *, overwrite: b
             with atomic_write(flat_path) as tmp:
                 with open(tmp, "wb") as fh:
                     np.savez_compressed(fh, gain=cal.flat_field.gain.astype(np.float32))
-    text = json.dumps(_to_json(cal, flat_name), indent=1)
+    text = json_text(_to_json(cal, flat_name), indent=1)  # strict JSON: a NaN (e.g. a flat-field residual) is null
     with atomic_write(path, overwrite=overwrite) as tmp:
-        tmp.write_text(text)
+        tmp.write_text(text, encoding="utf-8")
     return path
 
 
@@ -245,9 +247,9 @@ def read_calibration(path: str | os.PathLike) -> Calibration:
     """
     path = Path(path)
     try:
-        d = json.loads(path.read_text())
+        d = json.loads(path.read_text(encoding="utf-8"))
     except FileNotFoundError:
-        raise FileNotFoundError(f"{path}: calibration file not found") from None
+        raise InputNotFoundError(f"{path}: calibration file not found") from None
     except ValueError as exc:
         raise CalibrationError(f"{path}: not a JSON calibration file ({exc})") from exc
     if not isinstance(d, dict) or d.get("format") != FORMAT_NAME:
@@ -266,9 +268,10 @@ def read_calibration(path: str | os.PathLike) -> Calibration:
             gain = z["gain"].astype(np.float32)
         if _gain_sha(gain) != f["sha256"] or list(gain.shape) != f["shape"]:
             raise CalibrationError(f"{path}: flat field {fpath.name} does not match its checksum (altered file)")
+        # null (a NaN written as strict JSON) becomes NaN again in a float array
         flat = FlatField(gain, f["method"], dict(f.get("options", {})), np.asarray(f["residual"], dtype=np.float64))
     lights = d.get("lights") or {}
-    opt = lambda key, cls: None if not d.get(key) else cls.from_dict(d[key])  # noqa: E731
+    opt = lambda key, cls: None if not d.get(key) else cls.from_dict(_nan_for_null(d[key]))  # noqa: E731
     ps = d.get("pixel_scale")
     return Calibration(
         device=d.get("device", ""), date=d.get("date", ""), sources=dict(d.get("sources") or {}),
@@ -279,6 +282,11 @@ def read_calibration(path: str | os.PathLike) -> Calibration:
         light_intensities=None if lights.get("light_intensities") is None else np.asarray(
             lights["light_intensities"], dtype=np.float64),
         flat_field=flat, pixel_scale=None if not ps else PixelScale(**ps), version=version)
+
+
+def _nan_for_null(part: dict) -> dict:
+    """``part`` with NaN for a null number field (how strict JSON stores a NaN residual or condition number)."""
+    return {k: (float("nan") if v is None and k in ("residual", "condition") else v) for k, v in part.items()}
 
 
 def calibration_id(path: str | os.PathLike) -> str:
@@ -446,7 +454,7 @@ def ensure_calibrated(acq: Acquisition, *, base_dir: str | os.PathLike | None = 
     if not path.is_absolute() and base_dir is not None:
         path = Path(base_dir) / path
     if not path.is_file():
-        raise FileNotFoundError(f"the acquisition's calibration {path} was not found; pass its folder or fix "
+        raise InputNotFoundError(f"the acquisition's calibration {path} was not found; pass its folder or fix "
                                 "metadata.calibration")
     file_id = calibration_id(path)
     # the ID recorded when the calibration was attached (skinps calibrate attach) or used for the capture

@@ -31,7 +31,7 @@ from pathlib import Path
 
 from .. import __version__
 from ..acquisition import CHANNELS, DERIVED_GREY
-from ..errors import SkinpsError, UsageError
+from ..errors import MissingDependencyError, SkinpsError, UsageError
 
 __all__ = ["CHANNEL_CHOICES", "Progress", "add_mm_option", "main", "quiet_parent"]
 
@@ -42,6 +42,12 @@ def _integrators():
     from ..reconstruction.pipeline import INTEGRATOR_CHOICES  # the registry's methods + "auto", as in the dock
 
     return INTEGRATOR_CHOICES
+
+
+def _ps_methods():
+    from ..reconstruction.photometric_stereo import PS_METHOD_CHOICES  # the estimators' registry, as in the dock
+
+    return PS_METHOD_CHOICES
 
 
 def _recon_defaults():
@@ -98,7 +104,10 @@ def _parser() -> argparse.ArgumentParser:
         p.add_argument("--integrator", choices=_integrators(), default=defaults.integrator,
                        help="normal integration: fft (Frankot–Chellappa), dct (Poisson, Neumann), lsq (masked "
                             "least squares); auto (default): lsq when a mask leaves pixels out, else dct")
-        p.add_argument("--robust", action="store_true", help="robust PS estimator (many lights, highlights)")
+        p.add_argument("--ps-method", choices=_ps_methods(), default=defaults.ps_method,
+                       help=f"PS estimator: lsq (least squares) or robust (trimmed + Tukey IRLS: many lights, "
+                            f"shadows, highlights) (default {defaults.ps_method})")
+        p.add_argument("--robust", action="store_true", help="the same as --ps-method robust")
         p.add_argument("--dark-fraction", type=float, default=None, metavar="F",
                        help=f"shadow threshold as a fraction of each pixel's brightest light (default "
                             f"{defaults.dark_fraction:g}; 0 keeps every positive value)")
@@ -115,7 +124,8 @@ def _parser() -> argparse.ArgumentParser:
     p = sub.add_parser("view", help="open napari with an acquisition and the Reconstruction dock, and run it")
     p.add_argument("path", type=Path, nargs="?", help="acquisition (default: the bundled sample)")
     p.add_argument("--integrator", choices=_integrators(), default=defaults.integrator)
-    p.add_argument("--robust", action="store_true")
+    p.add_argument("--ps-method", choices=_ps_methods(), default=defaults.ps_method)
+    p.add_argument("--robust", action="store_true", help="the same as --ps-method robust")
     p.add_argument("--no-run", action="store_true", help="only open; press Run in the dock yourself")
     p.add_argument("--3d", dest="open_3d", action="store_true", help="also open the PyVista 3D window")
     p.add_argument("--lights", type=Path, help="lights file for an image folder")
@@ -141,12 +151,17 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--body-site", default=None)
     p.add_argument("--overwrite", action="store_true")
 
+    from ..synthetic.rendering import BIT_DEPTHS, SkinSampleSettings  # the library's defaults (numpy only)
+
+    sample = SkinSampleSettings()
+    size = sample.shape[0]
+    field_mm = round(size * sample.pixel_size_mm, 6)
     p = sub.add_parser("render", help="render a synthetic skin acquisition with ground truth", parents=quiet)
     p.add_argument("-o", "--output", type=Path, required=True)
-    p.add_argument("--size", type=int, default=1000, help="image side in pixels (default 1000)")
-    add_mm_option(p, "--field-mm", default=65.0, help="field of view side in mm (default 65)")
-    p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--bit-depth", type=int, choices=(8, 16), default=8)
+    p.add_argument("--size", type=int, default=size, help=f"image side in pixels (default {size})")
+    add_mm_option(p, "--field-mm", default=field_mm, help=f"field of view side in mm (default {field_mm:g})")
+    p.add_argument("--seed", type=int, default=sample.seed)
+    p.add_argument("--bit-depth", type=int, choices=BIT_DEPTHS, default=sample.bit_depth)
     for eff in ("shadows", "interreflection", "subsurface", "specular", "noise"):
         p.add_argument(f"--no-{eff}", action="store_true", help=f"switch {eff} off")
     p.add_argument("--overwrite", action="store_true")
@@ -195,6 +210,7 @@ def _run_reconstruction(acq, args, source: str, inputs=()) -> int:
     progress = Progress(args.quiet)
     dark = {} if args.dark_fraction is None else {"dark_fraction": args.dark_fraction}
     settings = ReconstructionSettings(channels=_channels(args), integrator=args.integrator, robust=args.robust,
+                                      ps_method=args.ps_method,
                                       **dark)
     rec = reconstruct(acq, settings, progress=progress)
     progress("writing outputs", 1.0)
@@ -225,13 +241,17 @@ def _convert(args) -> int:
 
     progress = Progress(args.quiet)
     changes = {k: v for k, v in (("subject_id", args.subject_id), ("body_site", args.body_site)) if v is not None}
-    AcquisitionMetadata(**changes)  # a name as --subject-id is refused before anything is read
+    try:  # a name as --subject-id is refused before anything is read
+        AcquisitionMetadata(**changes)
+    except AcquisitionError as exc:
+        raise UsageError(f"--subject-id: {exc}") from None
     progress(f"reading {args.path}", 0.0)
     acq = _load(args.path, args)
-    try:  # replace() checks the metadata again: an old file's subject ID that breaks the rule is not copied
-        acq = acq.replace(metadata=dataclasses.replace(acq.metadata, **changes))
-    except AcquisitionError as exc:
-        raise UsageError(f"{exc}; pass --subject-id CODE to replace it") from None
+    meta = dataclasses.replace(acq.metadata, **changes)
+    problem = meta.subject_id_problem()  # an old file's ID read as stored is not copied into a new file
+    if problem:
+        raise UsageError(f"{args.path}: {problem}; pass --subject-id CODE to replace it")
+    acq = acq.replace(metadata=meta)
     progress(f"writing {args.output}", 0.5)
     out = write_acquisition(acq, args.output, overwrite=args.overwrite)
     print(f"wrote {out.resolve()}")
@@ -264,10 +284,11 @@ def _view(acq, args) -> int:
         import napari
         from qtpy import QtCore  # noqa: F401  (a Qt binding is needed for the viewer)
     except Exception as exc:  # noqa: BLE001
-        raise OSError(f"napari cannot start ({exc}); install a Qt binding: pip install 'napari-skinps[pyqt6]'")
+        raise MissingDependencyError(f"napari cannot start ({exc}); install a Qt binding: "
+                                     "pip install 'napari-skinps[pyqt6]'") from exc
     from .._widgets.launch import open_viewer
 
-    open_viewer(acq, run=not getattr(args, "no_run", False), integrator=args.integrator,
+    open_viewer(acq, run=not getattr(args, "no_run", False), integrator=args.integrator, ps_method=args.ps_method,
                 robust=args.robust, open_3d=getattr(args, "open_3d", False))
     napari.run()
     return 0
@@ -302,8 +323,8 @@ def main(argv: list[str] | None = None) -> int:
         msg = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
         if not isinstance(exc, (SkinpsError, ValueError, OSError, KeyError)):
             msg = f"{type(exc).__name__}: {msg}"
-        path = getattr(args, "path", None)
-        if path is not None and str(path) not in msg and path.name not in msg:
+        path = getattr(args, "path", None)  # a bad option is not the input file's fault: no path prefix
+        if path is not None and not isinstance(exc, UsageError) and str(path) not in msg and path.name not in msg:
             msg = f"{path}: {msg}"
         print(f"skinps: error: {msg}", file=sys.stderr)
         return 1

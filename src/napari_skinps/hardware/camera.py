@@ -39,6 +39,7 @@ from .camera_replay import ReplayCamera
 
 __all__ = [
     "CAMERA_BACKENDS",
+    "DEFAULT_BACKEND",
     "DEFAULT_EXPOSURE_US",
     "ENTRY_POINT_GROUP",
     "Camera",
@@ -67,11 +68,13 @@ def _simulated(**options) -> Camera:
     return SimulatedCamera(**options)
 
 
+#: The backend a new capture dock starts with: the simulated rig, which needs no hardware.
+DEFAULT_BACKEND = "simulated"
 #: Backend name → factory (a Camera subclass or a callable returning a Camera), see :func:`register_backend`.
 CAMERA_BACKENDS: dict[str, Callable[..., Camera]] = {
     "opencv": OpenCVCamera,
     "replay": ReplayCamera,
-    "simulated": _simulated,
+    DEFAULT_BACKEND: _simulated,
 }
 _entry_points_loaded = False
 

@@ -24,6 +24,7 @@ from pathlib import Path
 import numpy as np
 
 from ..acquisition import GroundTruth
+from ..errors import InputNotFoundError
 from .camera import Camera, CameraSettingError, camera_backends, create_camera
 from .capture_records import CaptureSetupError
 from .led_controller import LedController
@@ -47,7 +48,7 @@ class CaptureCalibration:
     """What a capture takes from a calibration.
 
     ``reference``: the rig calibration file saved as ``metadata.calibration`` (so that
-    ``calibration_file.ensure_calibrated`` applies its crosstalk, flat field, lights and pixel size to the raw
+    ``calibration.file.ensure_calibrated`` applies its crosstalk, flat field, lights and pixel size to the raw
     images later), ``""`` when the values come from an earlier acquisition; ``source``: the file read;
     ``file_id``: its ``calibration_id``; ``light_dirs`` (K, 3) toward each LED, camera frame;
     ``light_intensities`` colour → (K,) relative intensities; ``exposures_us`` colour → µs; ``pixel_size_mm``.
@@ -94,7 +95,7 @@ def load_capture_calibration(path: str | os.PathLike) -> CaptureCalibration:
     """
     path = Path(path)
     if not path.is_file():
-        raise FileNotFoundError(f"calibration {path}: no such file")
+        raise InputNotFoundError(f"calibration {path}: no such file")
     if path.suffix.lower() == ".json":
         from ..calibration.file import calibration_id, read_calibration
 

@@ -10,7 +10,7 @@ grab_preview            one frame under every LED of one colour (the dock's live
 read_capture            read a captured file; refuses an incomplete one unless ``allow_incomplete=True``
 capture_info            the ``metadata.extra["capture"]`` record of an acquisition (None if not captured)
 incomplete_path_for     the unused ``<name>.incomplete[-N].skinps.tif`` beside an output path
-output_path_for         an output path with ``.skinps.tif`` appended as ``io.write_acquisition`` does
+output_path_for         an output path with ``.skinps.tif`` appended as ``io.native.write_acquisition`` does
 check_capture_output    that path checked before a capture: it must not exist, its folder must
 
 Sequence (thesis §4.5.1: 4 LEDs × red, green, blue, about 0.6 s on the thesis rig; ``docs/protocol.md``)::
@@ -45,6 +45,7 @@ import numpy as np
 
 from .. import __version__
 from ..acquisition import Acquisition, AcquisitionMetadata, GroundTruth
+from ..errors import InputNotFoundError, OutputExistsError
 from .capture_records import (
     CaptureAborted,
     CaptureError,
@@ -56,19 +57,21 @@ from .capture_records import (
 )
 from .errors import ControllerError
 
-__all__ = ["ANALYSER_MODES", "analyser_control", "capture", "capture_info", "check_capture_output", "grab_preview", "incomplete_path_for",
+__all__ = ["ANALYSER_MODES", "DEFAULT_ANALYSER_MODE", "analyser_control", "capture", "capture_info", "check_capture_output", "grab_preview", "incomplete_path_for",
            "output_path_for", "read_capture"]
 
-SUFFIX = ".skinps.tif"  # io.SUFFIX, repeated so that importing the hardware package does not import tifffile
+SUFFIX = ".skinps.tif"  # io.native.SUFFIX, repeated so that importing the hardware package does not import tifffile
 INCOMPLETE_TAG = ".incomplete"
 Progress = Callable[[str, float], None]
 #: How a polarised capture turns the analyser (``capture(analyser=…)``, ``skinps capture --analyser``), and how
 #: each records it in ``metadata.extra["capture"]["analyser"]``: "auto" motor if the controller has one, else
 #: the operator; "motor" the controller's motorised analyser (an error without one); "manual" the operator.
 ANALYSER_MODES = ("auto", "motor", "manual")
+#: The mode of a polarised capture unless one is chosen.
+DEFAULT_ANALYSER_MODE = "auto"
 
 
-def analyser_control(controller, mode: str = "auto",
+def analyser_control(controller, mode: str = DEFAULT_ANALYSER_MODE,
                      set_polariser: Callable[[str], None] | None = None) -> tuple[Callable[[str], None] | None, str]:
     """``(set_polariser to call before each polariser block, how)`` for a polarised capture.
 
@@ -96,7 +99,7 @@ def _stem(path: Path) -> Path:
 
 
 def output_path_for(path: str | os.PathLike) -> Path:
-    """``path`` with ``.skinps.tif`` appended when it has another ending (as ``io.write_acquisition`` does)."""
+    """``path`` with ``.skinps.tif`` appended when it has another ending (as ``io.native.write_acquisition`` does)."""
     path = Path(path)
     return path if path.name.endswith(SUFFIX) else path.with_name(path.name + SUFFIX)
 
@@ -106,9 +109,9 @@ def check_capture_output(output: str | os.PathLike) -> Path:
     (``FileExistsError``: captures are never overwritten) and its folder must (``FileNotFoundError``)."""
     out = output_path_for(output)
     if out.exists():
-        raise FileExistsError(f"{out} exists; refusing to overwrite a capture (choose another -o name)")
+        raise OutputExistsError(f"{out} exists; refusing to overwrite a capture (choose another -o name)")
     if not out.parent.is_dir():
-        raise FileNotFoundError(f"folder {out.parent} does not exist (for output {out.name})")
+        raise InputNotFoundError(f"folder {out.parent} does not exist (for output {out.name})")
     return out
 
 
@@ -355,7 +358,7 @@ def capture(controller, camera, plan: CapturePlan | None = None, *, output: str 
             metadata: AcquisitionMetadata | None = None, calibration: str = "",
             ground_truth: GroundTruth | None = None, abort: threading.Event | None = None,
             progress: Progress | None = None, set_polariser: Callable[[str], None] | None = None,
-            analyser: str = "auto") -> CaptureResult:
+            analyser: str = DEFAULT_ANALYSER_MODE) -> CaptureResult:
     """Take every frame of ``plan``, check it, assemble one acquisition and save it atomically.
 
     Parameters
@@ -369,7 +372,7 @@ def capture(controller, camera, plan: CapturePlan | None = None, *, output: str 
         Lights, colours, polariser states, exposures, checks (default: 4 LEDs × R, G, B, default exposures).
     output : path-like, optional
         ``.skinps.tif`` to write (``.skinps.tif`` is appended to other names). It must not exist: the check is
-        made before the first frame, and the file is linked into place only when complete (``io.atomic_write``).
+        made before the first frame, and the file is linked into place only when complete (``io.native.atomic_write``).
     light_dirs : (n_lights, 3) array_like
         Direction toward each LED of ``plan.lights``, camera frame (from a light calibration).
     light_intensities : (n_lights,) or (n_lights, n_colours) array_like, optional

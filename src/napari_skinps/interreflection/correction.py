@@ -10,7 +10,7 @@ toward the other channels where those disagree. Qt-free; arrays in, :class:`Corr
 Public objects
 --------------
 correct_interreflection   dispatcher: per-channel gradients → corrected height (mm), gradients, mask
-                          (the segmentation weight can be calibrated: :mod:`.interreflection_calibration`)
+                          (the segmentation weight can be calibrated: :mod:`.weight_calibration`)
 CORRECTION_METHODS        registry ``name -> function``: ``"segmentation"`` (§4.6.3), ``"gradient_spread"`` (§4.7.3)
 SegmentationParams        parameters of the segmentation-based method (the method itself:
                           :mod:`napari_skinps.interreflection.segmentation_method`)
@@ -330,7 +330,7 @@ def gradients_from_reconstruction(rec) -> tuple[dict, np.ndarray, float | None]:
 
     Parameters
     ----------
-    rec : pipeline.Reconstruction or results.SavedReconstruction
+    rec : reconstruction.pipeline.Reconstruction or io.results.SavedReconstruction
         In-memory (``reconstruct``) or read back from a folder (``read_reconstruction``).
 
     Returns

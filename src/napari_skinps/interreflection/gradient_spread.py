@@ -39,6 +39,8 @@ __all__ = ["SPREAD_PATHS", "GradientSpreadParams", "InterreflectionError", "inte
 _SIGMA_PER_CUTOFF = math.sqrt(math.log(2) / (2 * math.pi ** 2))
 #: Search curves in gradient space (:attr:`GradientSpreadParams.path`).
 SPREAD_PATHS = ("linear", "quadratic")
+#: ``cg_maxiter`` that turns the integrability optimisation on (truncated CG ~1 µm from converged; the dock's box).
+OPTIMISED_CG_ITERATIONS = 4
 
 
 class InterreflectionError(SkinpsError, ValueError):

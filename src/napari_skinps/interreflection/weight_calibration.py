@@ -33,6 +33,7 @@ from pathlib import Path
 
 import numpy as np
 
+from ..errors import InputNotFoundError
 from .correction import InterreflectionError, correct_interreflection, method_params
 
 __all__ = ["WeightCalibration", "calibrate_weight", "calibrate_weight_to_reference", "read_calibrated_params",
@@ -246,7 +247,7 @@ def read_calibrated_params(path) -> dict:
     p = Path(path)
     p = p / "correction.json" if p.is_dir() else p
     if not p.is_file():
-        raise FileNotFoundError(f"{p}: no correction.json (a `skinps correct --method segmentation` output)")
+        raise InputNotFoundError(f"{p}: no correction.json (a `skinps correct --method segmentation` output)")
     try:
         record = json.loads(p.read_text())
         seg = record["segmentation"]

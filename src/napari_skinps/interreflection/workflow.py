@@ -34,6 +34,7 @@ from pathlib import Path
 
 import numpy as np
 
+from ..errors import OutputWriteError
 from .correction import (CORRECTION_METHODS, CorrectionResult, InterreflectionError, correct_interreflection,
                          gradients_from_reconstruction, method_params)
 
@@ -364,7 +365,7 @@ def write_correction(run: CorrectionRun, out_dir, *, overwrite: bool = False, in
             write_height_tiff(tmp / "t.tif", res.diagnostics["t"], pixel_size_mm=ps, unit="1",
                               extra={"what": "path t"})
         if not cv2.imwrite(str(tmp / "wrinkle_mask.png"), res.wrinkle_mask.astype(np.uint8) * 255):
-            raise OSError(f"could not write {tmp / 'wrinkle_mask.png'}")
+            raise OutputWriteError(f"could not write {tmp / 'wrinkle_mask.png'}")
         if run.calibration is not None:
             rows = "".join(f"{r['weight']:.3f},{r['rms_um']:.3f}\n" for r in run.calibration.to_dict()["table"])
             (tmp / "weight_calibration.csv").write_text("weight,rms_wrinkle_error_um\n" + rows)

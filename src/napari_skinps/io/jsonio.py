@@ -22,6 +22,8 @@ from pathlib import Path, PurePath
 
 import numpy as np
 
+from ..errors import NotSerialisableError
+
 __all__ = ["json_text", "to_json_value", "write_json"]
 
 
@@ -45,7 +47,7 @@ def to_json_value(value):
         return to_json_value(value.value)
     if isinstance(value, PurePath):
         return str(value)
-    raise TypeError(f"{type(value).__name__} is not JSON-serialisable: {value!r:.80}")
+    raise NotSerialisableError(f"{type(value).__name__} is not JSON-serialisable: {value!r:.80}")
 
 
 def json_text(value, *, indent: int | None = 2, sort_keys: bool = False) -> str:

@@ -5,7 +5,8 @@ Public objects
 --------------
 check_output_folder   refuse a folder that would lose data (a file, an input, the home folder, a non-empty
                       folder unless ``overwrite`` — and then only a previous output of the same step).
-move_into_place       rename a finished temporary folder to the output, keeping the previous one until then.
+move_into_place       rename a finished temporary folder to the output atomically; without ``overwrite`` only
+                      onto nothing or an empty folder, with it keeping the previous one until the end.
 output_folder         context manager doing both around the writing: yields the temporary folder; on any error
                       it is removed and the output folder is untouched.
 """
@@ -13,10 +14,13 @@ output_folder         context manager doing both around the writing: yields the 
 from __future__ import annotations
 
 import contextlib
+import errno
 import os
+import secrets
 import shutil
-import tempfile
 from pathlib import Path
+
+from ..errors import OutputExistsError, UsageError
 
 __all__ = ["check_output_folder", "move_into_place", "output_folder"]
 
@@ -28,45 +32,82 @@ def check_output_folder(out_dir: str | os.PathLike, *, overwrite: bool, inputs=(
     Refused: a file; a folder that is or holds one of ``inputs``; the working, home or root folder; a non-empty
     folder unless ``overwrite`` — and even then one ``not_ours(folder)`` objects to (it returns why, or None for
     a previous output of this step, which may be replaced). Returns the resolved folder.
+
+    Raises
+    ------
+    OutputExistsError
+        A file, a non-empty folder without ``overwrite``, or one that is not ours (also a ``FileExistsError``).
+    UsageError
+        The folder is or holds an input, or is the working, home or root folder (also a ``ValueError``).
     """
     out_dir = Path(out_dir)
     res = out_dir.resolve()
     if out_dir.exists() and not out_dir.is_dir():
-        raise FileExistsError(f"{out_dir} is a file, not a folder; choose an output folder")
+        raise OutputExistsError(f"{out_dir} is a file, not a folder; choose an output folder")
     for p in inputs:
         p = Path(p).resolve()
         if res == p or res in p.parents:
-            raise ValueError(f"output folder {out_dir} would contain or replace the input {p}; choose another")
+            raise UsageError(f"output folder {out_dir} would contain or replace the input {p}; choose another")
     if res in (Path.cwd().resolve(), Path.home().resolve(), Path(res.anchor)):
-        raise ValueError(f"output folder {out_dir} is the working, home or root folder; choose a new sub-folder")
+        raise UsageError(f"output folder {out_dir} is the working, home or root folder; choose a new sub-folder")
     if out_dir.is_dir() and any(out_dir.iterdir()):
         if not overwrite:
-            raise FileExistsError(f"{out_dir} exists and is not empty; choose another folder or pass --overwrite")
+            raise OutputExistsError(f"{out_dir} exists and is not empty; choose another folder or pass --overwrite")
         why = not_ours(out_dir) if not_ours is not None else "it is not empty"
         if why:
-            raise FileExistsError(f"{out_dir} is not a {what} output folder ({why}); refusing to replace it "
-                                  "even with --overwrite")
+            raise OutputExistsError(f"{out_dir} is not a {what} output folder ({why}); refusing to replace it "
+                                    "even with --overwrite")
     return res
 
 
-def move_into_place(tmp: str | os.PathLike, out_dir: str | os.PathLike) -> None:
-    """Move a finished temporary folder ``tmp`` to ``out_dir`` without ever losing the previous one.
+def _fresh_folder(parent: Path, name: str, suffix: str) -> Path:
+    """Create a new folder ``.<name>.<random><suffix>`` in ``parent`` with the umask's normal permissions.
 
-    An empty ``out_dir`` is removed first. A non-empty one (a previous output that
-    :func:`check_output_folder` allowed to replace) is moved aside under a fresh unique name, deleted only after
-    the new folder is in place, and moved back when that fails. No existing folder other than ``out_dir`` is
-    touched.
+    ``tempfile.mkdtemp`` makes it 0700, which would leave a finished output unreadable to colleagues; a plain
+    ``os.mkdir`` applies the umask like any other folder and fails (so we retry) on a name already taken.
+    """
+    for _ in range(100):
+        path = parent / f".{name}.{secrets.token_hex(4)}{suffix}"
+        try:
+            path.mkdir()
+        except FileExistsError:
+            continue
+        return path
+    raise OutputExistsError(f"no free temporary name for {parent / name} after 100 tries")  # pragma: no cover
+
+
+def move_into_place(tmp: str | os.PathLike, out_dir: str | os.PathLike, *, overwrite: bool = False,
+                    not_ours=None, what: str = "napari-skinps") -> None:
+    """Rename a finished temporary folder ``tmp`` to ``out_dir``, atomically and exclusively.
+
+    Without ``overwrite`` the one rename succeeds only if ``out_dir`` does not exist or is an empty folder: a
+    non-empty folder or a file there, even one that appeared a moment ago, makes it fail (POSIX ``rename`` of a
+    folder onto a non-empty one is refused) and nothing is touched. With ``overwrite`` a non-empty ``out_dir``
+    is first moved aside under a fresh unique name, checked there with ``not_ours`` (so what is replaced is
+    the folder that was checked; a foreign one is moved back and refused; None: the caller has checked), deleted only after the new folder is
+    in place, and moved back when that fails. No folder other than ``out_dir`` is touched.
+
+    Raises
+    ------
+    OutputExistsError
+        ``out_dir`` is not empty (without ``overwrite``) or not a ``what`` output (with it); it names the folder.
     """
     tmp, out_dir = Path(tmp), Path(out_dir)
+    if not overwrite:
+        _rename_exclusive(tmp, out_dir)
+        return
     old = None
     if out_dir.is_dir() and any(out_dir.iterdir()):
-        old = Path(tempfile.mkdtemp(prefix=f".{out_dir.name}.", suffix=".old", dir=out_dir.parent))
-        old.rmdir()  # a fresh name nobody else uses; os.replace onto a non-empty folder would fail anyway
+        old = _fresh_folder(out_dir.parent, out_dir.name, ".old")
+        old.rmdir()  # only its fresh name is wanted; os.replace onto a non-empty folder would fail anyway
         os.replace(out_dir, old)
-    elif out_dir.is_dir():
-        out_dir.rmdir()  # empty: only an empty folder is ever removed here
+        why = not_ours(old) if not_ours is not None else None
+        if why:
+            os.replace(old, out_dir)
+            raise OutputExistsError(f"{out_dir} is not a {what} output folder ({why}); refusing to replace it "
+                                    "even with --overwrite")
     try:
-        os.replace(tmp, out_dir)  # fails if a non-empty folder appeared meanwhile: nothing is lost
+        _rename_exclusive(tmp, out_dir)  # fails if a non-empty folder appeared meanwhile: nothing is lost
     except BaseException:
         if old is not None:
             os.replace(old, out_dir)
@@ -75,23 +116,39 @@ def move_into_place(tmp: str | os.PathLike, out_dir: str | os.PathLike) -> None:
         shutil.rmtree(old, ignore_errors=True)
 
 
+def _rename_exclusive(tmp: Path, out_dir: Path) -> None:
+    """``os.rename`` that replaces nothing but an empty folder; refusal is an :class:`OutputExistsError`."""
+    try:
+        os.rename(tmp, out_dir)  # atomic; onto an empty folder it replaces it, onto anything else it fails
+    except OSError as exc:
+        if exc.errno not in (errno.ENOTEMPTY, errno.EEXIST, errno.ENOTDIR, errno.EISDIR):
+            raise
+        if os.name == "nt" and out_dir.is_dir() and not any(out_dir.iterdir()):  # pragma: no cover
+            out_dir.rmdir()  # Windows renames onto nothing at all; not atomic here, but still never loses data
+            return _rename_exclusive(tmp, out_dir)
+        kind = "a file" if out_dir.exists() and not out_dir.is_dir() else "a non-empty folder"
+        raise OutputExistsError(f"{out_dir} is {kind} now (it appeared while the work ran?); refusing to replace "
+                                "it — choose another folder or pass --overwrite") from None
+
+
 @contextlib.contextmanager
 def output_folder(out_dir: str | os.PathLike, *, overwrite: bool = False, inputs=(), not_ours=None,
                   what: str = "napari-skinps"):
     """Yield a fresh temporary folder beside ``out_dir``; move it into place when the block succeeds.
 
-    :func:`check_output_folder` runs before (with the same arguments) and again just before the move, so a
-    folder that appeared meanwhile is not replaced without ``overwrite``. On any error the temporary folder is
-    removed and ``out_dir`` is as it was.
+    :func:`check_output_folder` runs before (with the same arguments) and again just before the move, and the
+    move itself is exclusive (:func:`move_into_place`), so a folder that appeared meanwhile is never replaced
+    without ``overwrite``, nor with it unless it is ours. The temporary folder gets the umask's permissions (not
+    ``mkdtemp``'s 0700). On any error it is removed and ``out_dir`` is as it was.
     """
     out_dir = Path(out_dir)
     check_output_folder(out_dir, overwrite=overwrite, inputs=inputs, not_ours=not_ours, what=what)
     out_dir = out_dir.resolve()
     out_dir.parent.mkdir(parents=True, exist_ok=True)
-    tmp = Path(tempfile.mkdtemp(prefix=f".{out_dir.name}.", suffix=".part", dir=out_dir.parent))
+    tmp = _fresh_folder(out_dir.parent, out_dir.name, ".part")
     try:
         yield tmp
         check_output_folder(out_dir, overwrite=overwrite, inputs=inputs, not_ours=not_ours, what=what)
-        move_into_place(tmp, out_dir)
+        move_into_place(tmp, out_dir, overwrite=overwrite, not_ours=not_ours, what=what)
     finally:
         shutil.rmtree(tmp, ignore_errors=True)

@@ -41,7 +41,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..errors import SkinpsError
+from ..errors import OutputExistsError, SkinpsError
 from .jsonio import json_text
 from .native import atomic_write
 
@@ -196,7 +196,7 @@ def write_report(report, csv_path: str | os.PathLike, *, overwrite: bool = False
     if not overwrite:
         existing = [str(p) for p in paths.values() if p.exists()]
         if existing:
-            raise FileExistsError(f"{', '.join(existing)} exist(s); refusing to overwrite (pass overwrite=True / "
+            raise OutputExistsError(f"{', '.join(existing)} exist(s); refusing to overwrite (pass overwrite=True / "
                                   f"--overwrite)")
     doc = report_to_dict(report, source=source)
     # every file is first written to a temporary beside its target; all are moved into place only after all

@@ -63,6 +63,7 @@ from pathlib import Path
 
 import numpy as np
 
+from ..errors import InputNotFoundError
 from .jsonio import json_text
 from .native import ExportError, atomic_write
 
@@ -319,7 +320,7 @@ def read_x3p(path: str | os.PathLike, *, verify_checksums: bool = True) -> tuple
     """
     path = Path(path)
     if not path.is_file():
-        raise FileNotFoundError(f"{path}: no such file")
+        raise InputNotFoundError(f"{path}: no such file")
     try:
         zf = zipfile.ZipFile(path)
     except zipfile.BadZipFile:

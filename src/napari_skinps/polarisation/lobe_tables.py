@@ -8,28 +8,32 @@ uses one.
 Public objects
 --------------
 TABLE_COLUMNS             the CSV columns, in order
+MANIFEST_COLUMNS          the columns of a fit manifest
 SpecularTableRow          one skin type: ρs, m, η, SDs, number of fits, source
 SpecularTable             rows by skin type; ``params(skin_type)``, CSV and Markdown text
 read_specular_table       read and validate a table CSV (errors name the file and line)
 write_specular_table      write one atomically (never over an existing file unless asked)
 specular_table_from_fits  mean and SD of ρs and m per skin type
+read_fit_manifest         the fitted lobes listed by a manifest of ``skinps polarisation`` outputs
 """
 
 from __future__ import annotations
 
 import csv
 import io
+import json
 import math
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
+from ..errors import InputNotFoundError
 from ..reflectance import SKIN_REFRACTIVE_INDEX, TorranceSparrowParams
 from .separation import PolarisationError
 
-__all__ = ["TABLE_COLUMNS", "SpecularTable", "SpecularTableRow", "read_specular_table", "specular_table_from_fits",
-           "write_specular_table"]
+__all__ = ["MANIFEST_COLUMNS", "TABLE_COLUMNS", "SpecularTable", "SpecularTableRow", "read_fit_manifest",
+           "read_specular_table", "specular_table_from_fits", "write_specular_table"]
 
 #: Columns of a specular table CSV, in order.
 TABLE_COLUMNS = ("skin_type", "rho_s", "m", "eta", "rho_s_sd", "m_sd", "n", "source")
@@ -124,6 +128,25 @@ class SpecularTable:
         return "\n".join(lines) + "\n"
 
 
+def _csv_rows(path: Path, columns, what: str):
+    """``(line, row)`` of a CSV that must exist and have ``columns``; values stripped, a short row's missing ones
+    empty (errors name the file and, for text that is not UTF-8, the line)."""
+    if not path.is_file():
+        raise InputNotFoundError(f"{path}: no such {what}")
+    i = 1
+    try:
+        with path.open(newline="", encoding="utf-8-sig") as f:  # -sig: spreadsheets write a byte-order mark
+            reader = csv.DictReader(f)
+            missing = [c for c in columns if c not in (reader.fieldnames or [])]
+            if missing:
+                raise PolarisationError(f"{path}: a {what} needs the columns {', '.join(columns)}; missing "
+                                        f"{', '.join(missing)}")
+            for i, row in enumerate(reader, start=2):
+                yield i, {k: (v or "").strip() for k, v in row.items() if k is not None}
+    except UnicodeDecodeError:
+        raise PolarisationError(f"{path}, after line {i}: not UTF-8 text (save the {what} as UTF-8 CSV)") from None
+
+
 def _num(v: float, digits: int = 6) -> str:
     return "" if not math.isfinite(v) else f"{v:.{digits}g}"
 
@@ -133,28 +156,21 @@ def read_specular_table(path) -> SpecularTable:
 
     Raises
     ------
+    InputNotFoundError
+        No such file.
     PolarisationError
-        Missing columns or a bad value; the message names the file and the row.
+        Missing columns, a bad value or text that is not UTF-8; the message names the file and the row.
     """
     p = Path(path)
-    if not p.is_file():
-        raise FileNotFoundError(f"{p}: no such specular table")
-    with p.open(newline="", encoding="utf-8-sig") as f:  # -sig: spreadsheets write a byte-order mark
-        reader = csv.DictReader(f)
-        missing = [c for c in TABLE_COLUMNS if c not in (reader.fieldnames or [])]
-        if missing:
-            raise PolarisationError(f"{p}: a specular table needs the columns {', '.join(TABLE_COLUMNS)}; missing "
-                                    f"{', '.join(missing)}")
-        rows = []
-        for i, r in enumerate(reader, start=2):
-            r = {k: (v or "").strip() for k, v in r.items() if k is not None}  # short rows: missing = empty
-            try:
-                rows.append(SpecularTableRow(
-                    r.get("skin_type", ""), float(r.get("rho_s", "")), float(r.get("m", "")), float(r.get("eta", "")),
-                    float(r["rho_s_sd"]) if r.get("rho_s_sd") else math.nan,
-                    float(r["m_sd"]) if r.get("m_sd") else math.nan, int(r.get("n") or 0), r.get("source", "")))
-            except (TypeError, ValueError) as exc:
-                raise PolarisationError(f"{p}, line {i}: {exc}") from None
+    rows = []
+    for i, r in _csv_rows(p, TABLE_COLUMNS, "specular table"):
+        try:
+            rows.append(SpecularTableRow(
+                r.get("skin_type", ""), float(r.get("rho_s", "")), float(r.get("m", "")), float(r.get("eta", "")),
+                float(r["rho_s_sd"]) if r.get("rho_s_sd") else math.nan,
+                float(r["m_sd"]) if r.get("m_sd") else math.nan, int(r.get("n") or 0), r.get("source", "")))
+        except (TypeError, ValueError) as exc:
+            raise PolarisationError(f"{p}, line {i}: {exc}") from None
     try:
         return SpecularTable(tuple(rows))
     except ValueError as exc:
@@ -209,3 +225,72 @@ def specular_table_from_fits(fits, skin_types, *, source: str | dict) -> Specula
         rows.append(SpecularTableRow(t, float(rho.mean()), float(m.mean()), ps[0].eta, sd(rho), sd(m), len(ps),
                                      f"{src} ({len(ps)} fit{'s' if len(ps) != 1 else ''})"))
     return SpecularTable(tuple(rows))
+
+
+#: Columns of a fit manifest (``skinps specular-table MANIFEST``).
+MANIFEST_COLUMNS = ("subject_id", "skin_type", "polarisation_dir")
+
+
+def read_fit_manifest(manifest, channel: str) -> tuple[list[TorranceSparrowParams], list[str], list[str]]:
+    """The converged Torrance–Sparrow fits listed by a manifest, with their skin types and subject IDs.
+
+    Parameters
+    ----------
+    manifest : path-like
+        CSV with the columns :data:`MANIFEST_COLUMNS`, one acquisition per row; ``polarisation_dir`` (relative to
+        the manifest's folder) is a ``skinps polarisation --shape-from-specular --fit-specular`` output whose
+        ``report.json`` holds the fitted ρs, m and η per channel.
+    channel : str
+        The channel whose fits are read.
+
+    Returns
+    -------
+    fits : list of TorranceSparrowParams
+    skin_types, subject_ids : list of str
+        One per row, in the manifest's order.
+
+    Raises
+    ------
+    InputNotFoundError
+        The manifest or a row's ``report.json`` does not exist.
+    PolarisationError
+        Missing columns or values, no (converged) fit of ``channel`` in a report, or no rows; the message names
+        the manifest line and the report.
+    """
+    manifest = Path(manifest)
+    fits, types, subjects = [], [], []
+    for i, row in _csv_rows(manifest, MANIFEST_COLUMNS, "manifest"):
+        if not all(row.get(c) for c in MANIFEST_COLUMNS):
+            raise PolarisationError(f"{manifest}, line {i}: subject_id, skin_type and polarisation_dir must not be "
+                                    "empty")
+        # manifest.parent / an absolute path is that absolute path
+        fits.append(_report_fit(manifest.parent / row["polarisation_dir"], channel, f"{manifest}, line {i}"))
+        types.append(row["skin_type"])
+        subjects.append(row["subject_id"])
+    if not fits:
+        raise PolarisationError(f"{manifest}: no rows")
+    return fits, types, subjects
+
+
+def _report_fit(folder: Path, channel: str, where: str) -> TorranceSparrowParams:
+    """The converged ``channel`` fit recorded in a polarisation output's ``report.json``."""
+    report = folder / "report.json"
+    if not report.is_file():
+        raise InputNotFoundError(f"{where}: {report} not found (a skinps polarisation output)")
+    try:
+        fit = json.loads(report.read_text(encoding="utf-8"))["shape_from_specular"]["channels"][channel]["fit"]
+    except (KeyError, TypeError, ValueError):  # ValueError: not JSON, or not UTF-8
+        raise PolarisationError(f"{where}: {report} holds no {channel} fit; run skinps polarisation "
+                                "--shape-from-specular --fit-specular") from None
+    if not isinstance(fit, dict):
+        raise PolarisationError(f"{where}: {report} holds no {channel} fit record")
+    if "eta" not in fit or "success" not in fit:
+        raise PolarisationError(f"{where}: {report} was written before fits recorded η and convergence; run "
+                                "skinps polarisation --fit-specular again")
+    if not fit["success"]:
+        raise PolarisationError(f"{where}: the {channel} fit in {report} did not converge; refit or leave the "
+                                "row out")
+    try:
+        return TorranceSparrowParams(rho_s=float(fit["rho_s"]), m=float(fit["m"]), eta=float(fit["eta"]))
+    except (KeyError, TypeError, ValueError) as exc:
+        raise PolarisationError(f"{where}: the {channel} fit in {report} has a bad value ({exc})") from None

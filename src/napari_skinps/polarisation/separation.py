@@ -32,12 +32,12 @@ References
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
 from ..errors import SkinpsError
-from ..acquisition import Acquisition, AcquisitionMetadata
+from ..acquisition import Acquisition
 
 __all__ = [
     "PolarisationError",
@@ -240,7 +240,7 @@ class PolarisationSeparation:
         src = self.source
         md = src.metadata
         extra = {**md.extra, "polarisation_component": what, "polariser_pairs": [list(p) for p in self.pairs]}
-        md = AcquisitionMetadata(**{**md.to_dict(), "extra": extra})
+        md = replace(md, extra=extra)  # replace, not a rebuild: an old file's ID read as stored is kept
         return Acquisition(images=images.astype(np.float32), channels=self.channels, light_dirs=self.light_dirs,
                            pixel_size_mm=src.pixel_size_mm, mask=src.mask, polariser="none", metadata=md,
                            ground_truth=src.ground_truth)

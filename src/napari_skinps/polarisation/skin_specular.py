@@ -42,7 +42,6 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.optimize import minimize_scalar
 
 from ..reflectance import SKIN_REFRACTIVE_INDEX, TorranceSparrowParams, torrance_sparrow
 from .separation import PolarisationError
@@ -224,6 +223,8 @@ def fit_torrance_sparrow(specular, light_dirs, *, normals=None, mask=None, eta: 
     sse = np.array([project(v)[1] for v in grid])
     i = int(np.argmin(sse))
     a, b = grid[max(i - 1, 0)], grid[min(i + 1, grid.size - 1)]
+    from scipy.optimize import minimize_scalar  # here: the CLI parser imports this module (scipy.optimize ~0.1 s)
+
     sol = minimize_scalar(lambda v: project(v)[1], bounds=(a, b), method="bounded", options={"xatol": 1e-5})
     m_fit = float(sol.x) if sol.success and sol.fun <= sse[i] else float(grid[i])
     rho, err = project(m_fit)

@@ -31,7 +31,6 @@ from pathlib import Path
 
 import numpy as np
 
-from ..io.native import atomic_write
 from ..reconstruction.photometric_stereo import photometric_stereo
 from .separation import PolarisationError, PolarisationSeparation
 from ..reflectance import VIEW_DIR
@@ -152,6 +151,8 @@ def write_dop_table(rows: list[DopRow], out_dir, *, stem: str = "umov_table", ti
     if not rows:
         raise PolarisationError("no rows to write")
     paths = out_dir / f"{stem}.csv", out_dir / f"{stem}.md"
+    from ..io.native import atomic_write  # here, not at the top: the CLI parser imports this module (tifffile)
+
     for path, text in zip(paths, (_csv_text(rows), _markdown_text(rows, title))):
         with atomic_write(path, overwrite=overwrite) as tmp:
             tmp.write_text(text, encoding="utf-8")

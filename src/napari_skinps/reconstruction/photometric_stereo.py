@@ -6,6 +6,7 @@ NormalMap                 record of one channel's result: unit normals, albedo, 
 photometric_stereo        dispatcher: per-pixel least squares with shadow/saturation rejection.
 PS_METHODS                registry of estimators: ``"lsq"`` (= ``"Woodham1980"``), ``"robust"``
                           (= ``"trimmed_irls_Tukey"``).
+PS_METHOD_CHOICES         the estimators' canonical names (the user's choices); canonical_ps_method(alias).
 PSMethod                  one registry entry (estimator function, default ``dark_fraction``, description).
 normals_to_gradients      unit normals -> gradients ``(p, q)``, and back: re-exported from :mod:`.gradients`.
 gradients_to_normals
@@ -42,6 +43,8 @@ from .gradients import gradients_to_normals, normals_to_gradients
 
 __all__ = [
     "PS_METHODS",
+    "PS_METHOD_CHOICES",
+    "canonical_ps_method",
     "NormalMap",
     "PSMethod",
     "PhotometricStereoError",
@@ -458,3 +461,23 @@ _ROBUST = PSMethod(_trimmed_irls_Tukey, 0.05,
                    "refined by Tukey-biweight IRLS [2-4]")
 #: Estimators by name: the generic names and the implementations' own names.
 PS_METHODS: dict[str, PSMethod] = {"lsq": _LSQ, "Woodham1980": _LSQ, "robust": _ROBUST, "trimmed_irls_Tukey": _ROBUST}
+
+
+
+
+def _first_name(entry: PSMethod) -> str:
+    return next(name for name, e in PS_METHODS.items() if e is entry)
+
+
+#: The estimators' canonical names (each one's first name in :data:`PS_METHODS`; the others are aliases): what
+#: the user chooses from (``skinps reconstruct --ps-method``, the Reconstruction dock).
+PS_METHOD_CHOICES = tuple(dict.fromkeys(map(_first_name, PS_METHODS.values())))
+
+
+def canonical_ps_method(method: str) -> str:
+    """The canonical name of the estimator ``method`` (``"Woodham1980"`` → ``"lsq"``); an unknown name raises
+    :class:`PhotometricStereoError`."""
+    if method not in PS_METHODS:
+        raise PhotometricStereoError(f"PS method {method!r} is unknown; choose one of {list(PS_METHOD_CHOICES)} "
+                                     f"(aliases: {sorted(set(PS_METHODS) - set(PS_METHOD_CHOICES))})")
+    return _first_name(PS_METHODS[method])

@@ -10,10 +10,10 @@ FractalResult        frozen record: D, fitted scale range (mm), R², slope, the 
 
 Choosing a method. The power-spectrum method is the accurate one for self-affine (fBm-like) surfaces: on
 spectrally synthesised 512 x 512 fBm of D = 2.2, 2.5 and 2.8 (Sq 0.05 mm, 0.01 mm pixels) it recovers D within
--0.013..+0.035 over seeds 0-9 (``tests/test_fractal.py`` asserts ±0.045). Cube counting is the thesis' method,
+-0.026..+0.035, SD 0.013 over seeds (``tests/test_fractal.py`` asserts ±0.06). Cube counting is the thesis' method,
 kept for comparability; it is biased low and depends on the height/lateral scaling (heights and pixel size both in
 mm) and on the box range. Measured on the same surfaces (seeds 0-9) with the default boxes (2-32 px):
-D = 2.2 -> 2.09-2.14, D = 2.5 -> 2.19-2.26, D = 2.8 -> 2.33-2.42 (the tests bound the bias by 0.15, 0.35, 0.51);
+D = 2.2 -> 2.09-2.14, D = 2.5 -> 2.19-2.26, D = 2.8 -> 2.33-2.42 (the tests: below the truth, ordered);
 rescaling the heights to a range of 4x the lateral extent moves these to 2.21-2.23, 2.37-2.39, 2.52-2.53.
 Compare cube-counting values only between surfaces of similar amplitude measured with the same pixel size and
 box sizes.

@@ -47,6 +47,7 @@ import numpy as np
 from scipy import fft
 
 from .. import __version__
+from ..errors import UnknownNameError
 from .filters import areal_filter, remove_form
 from .fractal import FRACTAL_METHODS, fractal_dimension
 from ..roi import ROI, roi_mask
@@ -114,7 +115,7 @@ class RoiMeasurement:
         try:
             return self.values[name]
         except KeyError:
-            raise KeyError(f"ROI {self.name!r} has no value {name!r}; available: {', '.join(self.values)}") from None
+            raise UnknownNameError(f"ROI {self.name!r} has no value {name!r}; available: {', '.join(self.values)}") from None
 
 
 @dataclass(frozen=True, eq=False)
@@ -159,7 +160,7 @@ class MeasurementReport:
         for r in self.rois:
             if r.name == name:
                 return r
-        raise KeyError(f"no ROI {name!r}; ROIs: {', '.join(r.name for r in self.rois)}")
+        raise UnknownNameError(f"no ROI {name!r}; ROIs: {', '.join(r.name for r in self.rois)}")
 
 
 # --- helpers ------------------------------------------------------------------------------------------------

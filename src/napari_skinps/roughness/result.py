@@ -21,7 +21,7 @@ from typing import Mapping
 
 import numpy as np
 
-from ..errors import SkinpsError
+from ..errors import SkinpsError, UnknownNameError
 
 __all__ = ["RoughnessError", "RoughnessResult"]
 
@@ -57,7 +57,7 @@ class RoughnessResult:
         try:
             return self.values[name]
         except KeyError:
-            raise KeyError(f"no parameter {name!r}; available: {', '.join(self.values)}") from None
+            raise UnknownNameError(f"no parameter {name!r}; available: {', '.join(self.values)}") from None
 
     def __contains__(self, name: object) -> bool:
         return name in self.values

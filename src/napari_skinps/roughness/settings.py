@@ -5,7 +5,7 @@ Public objects
 MeasurementSettings   frozen record: form removal, λs / λc cut-offs (mm), segmentation method + parameters,
                       parameter families, fractal methods, wrinkle-to-ROI membership rule.
 FORM_CHOICES          ``"none"``, ``"plane"``, ``"polynomial"`` (F-operator, :func:`napari_skinps.roughness.filters.remove_form`).
-SEGMENTATION_CHOICES  the methods of :data:`napari_skinps.wrinkles.segmentation.SEGMENTATION_METHODS`, and ``"none"``.
+SEGMENTATION_CHOICES  the names of :data:`napari_skinps.wrinkles.segmentation.SEGMENTATION_METHODS`, and ``"none"``.
 MeasurementError      raised for invalid inputs (a ``ValueError``).
 opt_positive          a positive number of mm or None (the check of every length here and in ``measure``).
 
@@ -22,7 +22,6 @@ from dataclasses import dataclass
 
 from ..errors import SkinpsError
 from ..wrinkles.membership import MEMBERSHIP_RULES
-from ..wrinkles.segmentation import SEGMENTATION_METHODS
 from .areal import AREAL_FAMILIES
 from .fractal import FRACTAL_METHODS
 
@@ -30,8 +29,10 @@ __all__ = ["FORM_CHOICES", "SEGMENTATION_CHOICES", "MeasurementError", "Measurem
 
 #: F-operator choices; ``"none"`` keeps the heights as they are.
 FORM_CHOICES = ("none", "plane", "polynomial")
-#: ``MeasurementSettings.segmentation`` choices: the segmentation registry, or ``"none"`` (no wrinkle numbers).
-SEGMENTATION_CHOICES = (*SEGMENTATION_METHODS, "none")
+#: ``MeasurementSettings.segmentation`` choices: the segmentation registry's names, or ``"none"`` (no wrinkle
+#: numbers). Spelled here so that settings, the CLI parser and the dock need not import scikit-image (the
+#: registry's module); tests/test_cli.py checks that they are the registry's names.
+SEGMENTATION_CHOICES = ("watershed", "sato", "frangi", "meijering", "none")
 
 
 class MeasurementError(SkinpsError, ValueError):

@@ -27,7 +27,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..errors import UsageError
+from ..errors import InputNotFoundError, OutputExistsError, UsageError
 from ..roi import ROI, parse_roi_spec, roi_masks
 from .measurement import MeasurementError, MeasurementReport, MeasurementSettings, measure
 
@@ -99,7 +99,7 @@ def load_height_source(path, channel: str | None = None) -> HeightSource:
         return HeightSource(rec.heights[ch], rec.pixel_size_mm, "mm" if rec.pixel_size_mm else "px",
                             rec.masks[ch], rec.metadata.to_dict(), f"{path.name} [{ch}]", path)
     if not path.is_file():
-        raise FileNotFoundError(f"{path}: no such file or folder")
+        raise InputNotFoundError(f"{path}: no such file or folder")
     if channel is not None:
         raise UsageError(f"--channel applies to reconstruction folders, not to the file {path}")
     suffix = path.suffix.lower()
@@ -177,10 +177,10 @@ class MeasurementOutputs:
                 raise UsageError(f"{p}: an output would replace the input; choose another output name")
         missing = sorted({str(p.parent) for p in targets if not p.parent.is_dir()})
         if missing:
-            raise FileNotFoundError(f"output folder(s) {', '.join(missing)} do not exist")
+            raise InputNotFoundError(f"output folder(s) {', '.join(missing)} do not exist")
         existing = [str(p) for p in targets if p.exists()]
         if existing and not self.overwrite:
-            raise FileExistsError(f"{', '.join(existing)} exist(s); pass --overwrite to replace")
+            raise OutputExistsError(f"{', '.join(existing)} exist(s); pass --overwrite to replace")
 
     def write(self, report: MeasurementReport, source: HeightSource) -> dict[str, Path]:
         """Write the report (and the X3P / mesh of ``source``) atomically; returns the files written."""

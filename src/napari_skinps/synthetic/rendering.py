@@ -60,6 +60,7 @@ from ..reflectance import TorranceSparrowParams, torrance_sparrow
 from .skin_surface import SkinSurface, SkinSurfaceParams, skin_height_field
 
 __all__ = [
+    "BIT_DEPTHS",
     "DEFAULT_ALBEDO",
     "PENETRATION_DEPTH_MM",
     "SUBSURFACE_FRACTION",
@@ -81,6 +82,9 @@ __all__ = [
     "subsurface_kernel",
     "subsurface_scatter",
 ]
+
+#: Integer bit depths of rendered images (``bit_depth=None``: linear float32).
+BIT_DEPTHS = (8, 16)
 
 #: Device string of rendered acquisitions.
 RENDERER = f"napari-skinps renderer v{__version__}"
@@ -258,7 +262,7 @@ def render_height_field(height_mm, *, pixel_size_mm: float, light_dirs, albedo: 
         raise SyntheticError(f"light_dirs must be (K, 3) non-zero vectors, got shape {np.shape(light_dirs)}")
     dirs = dirs / np.linalg.norm(dirs, axis=1, keepdims=True)
     K = len(dirs)
-    if bit_depth not in (8, 16, None):
+    if bit_depth not in (*BIT_DEPTHS, None):
         raise SyntheticError(f"bit_depth must be 8, 16 or None, got {bit_depth}")
 
     alb_in = dict(DEFAULT_ALBEDO if albedo is None else albedo)

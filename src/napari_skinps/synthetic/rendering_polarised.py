@@ -41,8 +41,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..acquisition import Acquisition, AcquisitionMetadata, GroundTruth
-from ..polarisation.separation import PolarisationError
 from ..reflectance import TorranceSparrowParams, VIEW_DIR, fresnel_dielectric
+from .errors import SyntheticError
 from .rendering import RENDERER, NoiseParams, _effect, _shot_noise, render_height_field
 
 __all__ = ["PolarisedRender", "groove_plane_angles", "render_polarised", "specular_polarisation",
@@ -57,7 +57,7 @@ def _perp_unit(a: np.ndarray, d: np.ndarray) -> np.ndarray:
     p = a[None] - (d @ a)[:, None] * d
     n = np.linalg.norm(p, axis=-1, keepdims=True)
     if np.any(n < 1e-9):
-        raise PolarisationError("polariser_axis is parallel to a light direction or to the view; choose another axis")
+        raise SyntheticError("polariser_axis is parallel to a light direction or to the view; choose another axis")
     return p / n
 
 
@@ -84,7 +84,7 @@ def v_groove_height(shape=(128, 128), *, pixel_size_mm: float = 0.02, half_width
         Height in mm (0 on the plate, negative in the groove).
     """
     if not 0 < normals_angle_deg < 180:
-        raise PolarisationError(f"normals_angle_deg must be in (0, 180), got {normals_angle_deg}")
+        raise SyntheticError(f"normals_angle_deg must be in (0, 180), got {normals_angle_deg}")
     H, W = (int(v) for v in shape)
     x = (np.arange(W) - W / 2 + 0.5) * float(pixel_size_mm)
     z = np.where(np.abs(x) < half_width_mm,
@@ -231,9 +231,9 @@ def _camera(images: np.ndarray, *, exposure: float, noise: NoiseParams | None, b
             seed: int) -> np.ndarray:
     """Shot + read noise and quantisation as :func:`~napari_skinps.synthetic.rendering.render_height_field` applies them."""
     if not (np.isfinite(exposure) and exposure > 0):
-        raise PolarisationError(f"exposure must be > 0, got {exposure}")
+        raise SyntheticError(f"exposure must be > 0, got {exposure}")
     if bit_depth not in (8, 16, None):
-        raise PolarisationError(f"bit_depth must be 8, 16 or None, got {bit_depth}")
+        raise SyntheticError(f"bit_depth must be 8, 16 or None, got {bit_depth}")
     rng = np.random.default_rng(np.random.SeedSequence([int(seed), 0x9015]))
     ex = np.float32(exposure)
     if noise is not None:
@@ -272,7 +272,7 @@ def groove_plane_angles(normals, *, pixel_size_mm: float, half_width_mm: float, 
     x = (np.arange(W // 2) - W / 2 + 0.5) * float(pixel_size_mm)
     cols = np.flatnonzero((x < -margin_mm) & (x > -half_width_mm + margin_mm))
     if cols.size == 0 or H <= 2 * border_px:
-        raise PolarisationError("no pixel left on the groove faces; check pixel_size_mm, half_width_mm and margin_mm")
+        raise SyntheticError("no pixel left on the groove faces; check pixel_size_mm, half_width_mm and margin_mm")
     left = n[border_px:H - border_px, cols]
     right = n[border_px:H - border_px, W - 1 - cols]
     return np.degrees(np.arccos(np.clip(np.sum(left * right, axis=-1), -1, 1))).ravel()

@@ -106,7 +106,7 @@ def compare_heights(height, reference, *, pixel_size_mm: float, mask=None,
     d = n.astype(np.float64) - n_ref
     l2 = np.sqrt(np.einsum("hwi,hwi->hw", d, d))
     # unit normals: ‖n − n_ref‖ = 2 sin(θ/2), so the angle follows without the cross products of
-    # validation.angular_error_deg (same value, well conditioned at small angles too)
+    # validation.metrics.angular_error_deg (same value, well conditioned at small angles too)
     ang = np.degrees(2.0 * np.arcsin(np.clip(l2[valid] / 2.0, 0.0, 1.0)))
     e = err[valid]
     return HeightComparison(

@@ -4,7 +4,7 @@ The runs themselves (one folder, a study) are in :mod:`napari_skinps.validation.
 
 Public objects
 --------------
-read_reference            a reference height map + pixel size (float32 TIFF from ``io.write_height_tiff``, X3P).
+read_reference            a reference height map + pixel size (float32 TIFF from ``io.native.write_height_tiff``, X3P).
 read_markers              marker pairs from a CSV file (``ref_row_mm, ref_col_mm, our_row_mm, our_col_mm``).
 read_manifest             a study manifest (``subject_id, group, recon_dir, reference`` + optional columns).
 reference_scale           the reference's pixel size: the override if given, else the file's (the one rule).
@@ -22,6 +22,7 @@ from pathlib import Path
 
 import numpy as np
 
+from ..errors import InputNotFoundError
 from ..io.jsonio import json_text
 from .reference import SubjectValidation, ValidationTable
 from .metrics import ValidationError
@@ -53,7 +54,7 @@ def read_reference(path, *, pixel_size_mm: float | None = None) -> tuple[np.ndar
     """
     path = Path(path)
     if not path.is_file():
-        raise FileNotFoundError(f"{path}: no such reference file")
+        raise InputNotFoundError(f"{path}: no such reference file")
     suffix = path.suffix.lower()
     if suffix in (".tif", ".tiff"):
         from ..io.native import read_height_tiff
@@ -126,7 +127,7 @@ def read_manifest(path) -> list[StudyEntry]:
     """
     path = Path(path)
     if not path.is_file():
-        raise FileNotFoundError(f"{path}: no such manifest")
+        raise InputNotFoundError(f"{path}: no such manifest")
     with open(path, newline="") as f:
         rows = list(csv.DictReader(f))
     header = list(rows[0]) if rows else []

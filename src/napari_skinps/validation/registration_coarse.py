@@ -41,7 +41,7 @@ def check_height_map(height, name: str) -> np.ndarray:
 def check_pixel_size(value, name: str) -> float:
     if value is None:
         raise RegistrationError(f"{name} is missing: a registration in mm needs the pixel size of each map "
-                                "(write it into the file, e.g. io.write_height_tiff(..., pixel_size_mm=...))")
+                                "(write it into the file, e.g. io.native.write_height_tiff(..., pixel_size_mm=...))")
     try:
         v = float(value)
     except (TypeError, ValueError):

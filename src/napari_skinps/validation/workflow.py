@@ -25,6 +25,7 @@ from pathlib import Path
 
 import numpy as np
 
+from ..errors import InputNotFoundError
 from .metrics import ValidationError
 from .reference import SubjectValidation, ValidationTable, validate_against_reference
 from .reference_io import CORRECTED_CHANNEL, read_manifest, read_markers, read_reference, reference_scale
@@ -133,7 +134,7 @@ def _corrected_height(name: str, path: Path, shape) -> np.ndarray:
     if path.is_dir():  # a `skinps correct` output folder
         path = path / "height_corrected.tif"
     if not path.is_file():
-        raise FileNotFoundError(f"{path}: no corrected height {name!r} there")
+        raise InputNotFoundError(f"{path}: no corrected height {name!r} there")
     h, _px, _unit = read_height_tiff(path)
     if h.shape != tuple(shape):
         raise ValidationError(f"{path}: corrected height {name!r} is {h.shape}, the reconstruction is {tuple(shape)}")

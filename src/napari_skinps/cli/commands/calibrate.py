@@ -216,14 +216,14 @@ _STEPS = {"chart": _chart, "exposure": _exposure, "crosstalk": _crosstalk, "ligh
 def run(args) -> int:
     from ...calibration.file import read_calibration
     from ...calibration.workflow import open_calibration, save_calibration
-    from ...errors import UsageError
+    from ...errors import InputNotFoundError, UsageError
 
     path: Path = args.calibration
     if path.suffix.lower() != ".json":
         raise UsageError(f"calibration file {path} must end in .json")
     if args.step in ("show", "apply", "attach"):
         if not path.is_file():
-            raise FileNotFoundError(f"{path}: calibration file not found")
+            raise InputNotFoundError(f"{path}: calibration file not found")
         if args.step == "show":
             print(read_calibration(path).summary())
             return 0

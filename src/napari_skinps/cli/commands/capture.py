@@ -43,7 +43,7 @@ def _exposure(text: str) -> tuple[str, int]:
 
 def add_parser(subparsers) -> None:
     from ...hardware.camera import camera_backends
-    from ...hardware.sequence import ANALYSER_MODES
+    from ...hardware.sequence import ANALYSER_MODES, DEFAULT_ANALYSER_MODE
 
     p = subparsers.add_parser("capture", help="capture an acquisition with the LED rig (or --simulate)",
                               parents=[quiet_parent()],
@@ -67,7 +67,7 @@ def add_parser(subparsers) -> None:
     p.add_argument("--polarised", action="store_true", help="capture twice: analyser parallel, then crossed "
                                                            "(turned by the controller's motor if fitted, else "
                                                            "you are asked to turn it; see --analyser)")
-    p.add_argument("--analyser", choices=ANALYSER_MODES, default="auto",
+    p.add_argument("--analyser", choices=ANALYSER_MODES, default=DEFAULT_ANALYSER_MODE,
                    help="with --polarised: auto = the motorised analyser if the controller has one, else ask; "
                         "motor = require it (error before any frame without one); manual = always ask")
     p.add_argument("--calibration", type=Path, help="rig calibration .json (skinps calibrate): lights, exposures, "
@@ -111,7 +111,7 @@ def run(args) -> int:
     from ...errors import UsageError
     from ...hardware.capture_records import DEFAULT_EXPOSURES_US, CaptureError, CapturePlan, capture_metadata
     from ...hardware.rig import SIMULATOR, open_rig
-    from ...hardware.sequence import check_capture_output
+    from ...hardware.sequence import DEFAULT_ANALYSER_MODE, check_capture_output
     from ...synthetic.rendering import SkinSampleSettings
 
     meta = capture_metadata(args.subject_id, body_site=args.body_site, notes=args.notes)  # before the rig opens
@@ -120,7 +120,7 @@ def run(args) -> int:
     port = SIMULATOR if args.simulate else (None if args.port == "auto" else args.port)
     if args.size < 16:
         raise UsageError(f"--size must be >= 16 px; got {args.size}")
-    if args.analyser != "auto" and not args.polarised:
+    if args.analyser != DEFAULT_ANALYSER_MODE and not args.polarised:
         raise UsageError(f"--analyser {args.analyser} chooses who turns the analyser of a --polarised capture; "
                          "add --polarised")
     colours = CHANNELS if args.white else CHANNELS[:3]  # red, green, blue (, white)

@@ -24,16 +24,17 @@ from __future__ import annotations
 import json
 import sys
 
-from ...errors import UsageError
+from ...errors import InputNotFoundError, UsageError
 
 
 def add_parser(subparsers):
     from ...interreflection.correction import CORRECTION_METHODS
     from ...interreflection.workflow import CorrectionSettings
     from ...reconstruction.pipeline import INTEGRATOR_CHOICES
+    from ..main import add_mm_option, quiet_parent
 
     p = subparsers.add_parser("correct", help="interreflection correction of a red/green/blue reconstruction",
-                              description=__doc__.split("\n\n")[0])
+                              description=__doc__.split("\n\n")[0], parents=[quiet_parent()])
     p.add_argument("recon_dir", metavar="RECON_DIR", help="reconstruction output folder (skinps reconstruct)")
     p.add_argument("--method", required=True, choices=sorted(CORRECTION_METHODS),
                    help="segmentation (thesis §4.6.3) or gradient_spread (§4.7.3)")
@@ -47,8 +48,7 @@ def add_parser(subparsers):
     p.add_argument("--calibrate", metavar="REFERENCE", help="segmentation: choose the weight w that best matches "
                    "this reference height (.tif from skinps, .x3p, .npy with --reference-pixel-size-mm); "
                    "registered onto the red height unless it has our shape and pixel size")
-    p.add_argument("--reference-pixel-size-mm", "--reference-pixel-size", dest="reference_pixel_size", type=float,
-                   metavar="MM", help="reference pixel size, mm")
+    add_mm_option(p, "--reference-pixel-size-mm", old=("--reference-pixel-size",), help="reference pixel size, mm")
     p.add_argument("--register", action="store_true", help="register the --calibrate reference even when it has "
                    "our shape and pixel size (e.g. an export of the same size that may be shifted or rotated)")
     p.add_argument("--markers", metavar="FILE", help="marker pairs CSV for the reference's coarse registration")
@@ -56,7 +56,6 @@ def add_parser(subparsers):
                    "segmentation it was chosen with) recorded in an earlier output, e.g. a --calibrate run")
     p.add_argument("-o", "--output", required=True, metavar="DIR", help="output folder (new or empty)")
     p.add_argument("--overwrite", action="store_true", help="replace a previous `skinps correct` output folder")
-    p.add_argument("-q", "--quiet", action="store_true", help="no notes or summary (warnings and errors only)")
     return p
 
 
@@ -83,7 +82,7 @@ def _read_labels(path: str, shape):
 
     p = Path(path)
     if not p.is_file():
-        raise FileNotFoundError(f"--labels {path}: no such file")
+        raise InputNotFoundError(f"--labels {path}: no such file")
     arr = tifffile.imread(p) if p.suffix.lower() in (".tif", ".tiff") else cv2.imread(str(p), cv2.IMREAD_UNCHANGED)
     if arr is None or arr.ndim != 2 or arr.shape != tuple(shape):
         got = None if arr is None else arr.shape
@@ -100,7 +99,7 @@ def _check_calibration_options(args, params: dict) -> None:
         raise UsageError("give either --calibrate REFERENCE or --weight-from DIR, not both")
     if "weight" in params and (args.calibrate or args.weight_from):
         raise UsageError("--param weight=… conflicts with --calibrate / --weight-from")
-    if (args.reference_pixel_size is not None or args.markers or args.register) and not args.calibrate:
+    if (args.reference_pixel_size_mm is not None or args.markers or args.register) and not args.calibrate:
         raise UsageError("--reference-pixel-size-mm, --markers and --register describe the --calibrate reference; "
                          "add --calibrate")
 
@@ -114,7 +113,7 @@ def _reference(args):
 
     if not args.calibrate:
         return None
-    ref, rps = read_reference(args.calibrate, pixel_size_mm=args.reference_pixel_size)
+    ref, rps = read_reference(args.calibrate, pixel_size_mm=args.reference_pixel_size_mm)
     return WeightReference(height_mm=ref, pixel_size_mm=rps, markers=read_markers(args.markers) if args.markers
                            else None, register=True if args.register else None,
                            source=str(Path(args.calibrate).resolve()))

@@ -1,6 +1,6 @@
 """``skinps measure``: areal parameters, fractal dimension and wrinkles per ROI -> report CSV + JSON.
 
-Input: a height TIFF (``io.write_height_tiff``, e.g. ``<output>/<channel>/height.tif``), an X3P file, or a
+Input: a height TIFF (``io.native.write_height_tiff``, e.g. ``<output>/<channel>/height.tif``), an X3P file, or a
 reconstruction output folder (``--channel`` picks the channel; default red, else the first one). The folder's
 mask and acquisition metadata (subject ID, site, date) are used. The work is
 :func:`napari_skinps.roughness.workflow.run_measurement`, the same as the "Wrinkles & roughness" dock's.
@@ -15,13 +15,13 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from ...roughness.measurement import FORM_CHOICES, MEMBERSHIP_RULES, SEGMENTATION_CHOICES, MeasurementSettings
-
-_DEFAULTS = MeasurementSettings()
-
 
 def add_parser(subparsers):
+    # settings only (light): the measurement itself (scikit-image, via the segmentation) is imported by run()
+    from ...roughness.settings import FORM_CHOICES, MEMBERSHIP_RULES, SEGMENTATION_CHOICES, MeasurementSettings
     from ..main import add_mm_option
+
+    defaults = MeasurementSettings()
 
     p = subparsers.add_parser("measure", help="measure ISO 25178 parameters and wrinkles per ROI; write CSV + JSON")
     p.add_argument("path", type=Path, metavar="HEIGHT_OR_RESULT_DIR",
@@ -32,17 +32,17 @@ def add_parser(subparsers):
     p.add_argument("--roi", action="append", default=None, metavar="SPEC",
                    help="ROI: '[NAME=]rect:r0,c0,r1,c1' (mm, row/col of two corners) or a JSON file (repeatable; "
                         "default: the whole map)")
-    p.add_argument("--cutoff", type=float, default=_DEFAULTS.cutoff_mm, metavar="MM",
+    p.add_argument("--cutoff", type=float, default=defaults.cutoff_mm, metavar="MM",
                    help="λc L-filter cut-off in mm (high-pass)")
-    p.add_argument("--short-cutoff", type=float, default=_DEFAULTS.short_cutoff_mm, metavar="MM",
+    p.add_argument("--short-cutoff", type=float, default=defaults.short_cutoff_mm, metavar="MM",
                    help="λs S-filter cut-off in mm (low-pass)")
-    p.add_argument("--form", choices=FORM_CHOICES, default=_DEFAULTS.form,
-                   help=f"form removal (default {_DEFAULTS.form})")
-    p.add_argument("--form-degree", type=int, default=_DEFAULTS.form_degree,
-                   help=f"degree for --form polynomial (default {_DEFAULTS.form_degree})")
-    p.add_argument("--segment", choices=SEGMENTATION_CHOICES, default=_DEFAULTS.segmentation,
-                   help=f"wrinkle segmentation method (default {_DEFAULTS.segmentation}; none = no wrinkle numbers)")
-    p.add_argument("--membership", choices=sorted(MEMBERSHIP_RULES), default=_DEFAULTS.membership,
+    p.add_argument("--form", choices=FORM_CHOICES, default=defaults.form,
+                   help=f"form removal (default {defaults.form})")
+    p.add_argument("--form-degree", type=int, default=defaults.form_degree,
+                   help=f"degree for --form polynomial (default {defaults.form_degree})")
+    p.add_argument("--segment", choices=SEGMENTATION_CHOICES, default=defaults.segmentation,
+                   help=f"wrinkle segmentation method (default {defaults.segmentation}; none = no wrinkle numbers)")
+    p.add_argument("--membership", choices=sorted(MEMBERSHIP_RULES), default=defaults.membership,
                    help="wrinkle belongs to an ROI by its centroid (default) or by >= 50 %% pixel overlap")
     add_mm_option(p, "--pixel-size-mm", help="set / override the pixel size (mm)")
     p.add_argument("--x3p", type=Path, default=None, metavar="FILE", help="also write the heights as ISO 25178-72 X3P")
@@ -54,6 +54,7 @@ def add_parser(subparsers):
 def run(args) -> int:
     import numpy as np
 
+    from ...roughness.settings import MeasurementSettings
     from ...roughness.workflow import MeasurementOutputs, run_measurement
 
     settings = MeasurementSettings(form=args.form, form_degree=args.form_degree, short_cutoff_mm=args.short_cutoff,

@@ -17,15 +17,19 @@ from __future__ import annotations
 
 from pathlib import Path
 
+from ...errors import InputNotFoundError
+
 
 def add_parser(subparsers) -> None:
     from ...polarisation.specular_shape import LIGHT_MODES, SPECULAR_MODELS
     from ...polarisation.workflow import PolarisationSettings
     from ...reconstruction.integration import INTEGRATORS
+    from ..main import add_mm_option, quiet_parent
 
     d = PolarisationSettings()
     p = subparsers.add_parser("polarisation", help="separate specular/diffuse light, DOP maps, Umov tables, "
-                                                   "shape from specular (parallel + crossed analyser images)")
+                                                   "shape from specular (parallel + crossed analyser images)",
+                              parents=[quiet_parent()])
     p.add_argument("path", type=Path, help="acquisition with 'parallel' and 'crossed' images per light")
     p.add_argument("-o", "--output", type=Path, required=True, help="output folder (new or empty)")
     p.add_argument("--channel", action="append", dest="channels", default=None,
@@ -49,8 +53,8 @@ def add_parser(subparsers) -> None:
                         f"{d.lights})")
     p.add_argument("--integrator", choices=sorted(INTEGRATORS), default=d.integrator,
                    help=f"normal integration (default {d.integrator})")
+    add_mm_option(p, "--pixel-size-mm", help="set / override the pixel size (mm; ROIs in mm need one)")
     p.add_argument("--overwrite", action="store_true", help="replace a previous polarisation output folder")
-    p.add_argument("-q", "--quiet", action="store_true", help="no progress lines")
 
 
 def settings_from_args(args):
@@ -87,9 +91,11 @@ def run(args) -> int:
     check_polarisation_output(out, overwrite=args.overwrite, source=args.path)
     settings = settings_from_args(args)
     if not out.parent.resolve().is_dir():
-        raise FileNotFoundError(f"folder {out.parent} does not exist")
+        raise InputNotFoundError(f"folder {out.parent} does not exist")
     say(f"reading {args.path}")
     acq = load_acquisition(args.path)
+    if args.pixel_size_mm is not None:
+        acq = acq.with_pixel_size(args.pixel_size_mm)
     rois = [r for spec in args.roi or () for r in parse_roi_spec(spec, pixel_size_mm=acq.pixel_size_mm)]
     result = run_polarisation(acq, settings, rois=rois, progress=say)
     for warning in result.roi_warnings:

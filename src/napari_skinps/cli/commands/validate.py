@@ -16,13 +16,13 @@ from pathlib import Path
 
 from ...acquisition import CHANNELS, DERIVED_GREY
 from ...errors import UsageError
-from ...validation.workflow import COARSE_CHOICES, ICP_CHOICES, ValidationSettings
-
-_DEFAULTS = ValidationSettings()
 
 
 def add_parser(subparsers) -> None:
+    from ...validation.workflow import COARSE_CHOICES, ICP_CHOICES, ValidationSettings
     from ..main import add_mm_option, quiet_parent
+
+    defaults = ValidationSettings()
 
     p = subparsers.add_parser("validate", help="compare heights with a reference device (register, RMS, l2-norm)",
                               description=__doc__.split("\n\n")[0], parents=[quiet_parent()])
@@ -41,11 +41,11 @@ def add_parser(subparsers) -> None:
     p.add_argument("--markers", type=Path, metavar="FILE",
                    help="marker pairs CSV (ref_row_mm,ref_col_mm,our_row_mm,our_col_mm): coarse step by markers")
     add_mm_option(p, "--reference-pixel-size-mm", help="reference pixel size, mm (default: the file's)")
-    p.add_argument("--coarse", choices=COARSE_CHOICES, default=_DEFAULTS.coarse,
+    p.add_argument("--coarse", choices=COARSE_CHOICES, default=defaults.coarse,
                    help="coarse registration without markers: logpolar (fast spectral estimate), sweep (every "
                         "angle), auto (default: logpolar, then sweep if no clear match)")
-    p.add_argument("--icp", choices=ICP_CHOICES, default=_DEFAULTS.icp,
-                   help=f"ICP variant (default {_DEFAULTS.icp}; point_to_point is rigid)")
+    p.add_argument("--icp", choices=ICP_CHOICES, default=defaults.icp,
+                   help=f"ICP variant (default {defaults.icp}; point_to_point is rigid)")
     p.add_argument("--rigid", action="store_true", help="ICP without lateral scale (6 degrees of freedom)")
     p.add_argument("--overwrite", action="store_true", help="replace an existing output folder")
 
@@ -63,7 +63,7 @@ def _corrected(items) -> dict:
 def run(args) -> int:
     from ...validation.reference import ValidationTable
     from ...validation.reference_io import check_output_dir, read_manifest, write_study, write_subject_validation
-    from ...validation.workflow import run_study, validate_folder
+    from ...validation.workflow import ValidationSettings, run_study, validate_folder
     from ..main import Progress
 
     settings = ValidationSettings(reference_pixel_size_mm=args.reference_pixel_size_mm, coarse=args.coarse,
