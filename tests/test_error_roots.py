@@ -20,8 +20,8 @@ SRC = Path(napari_skinps.__file__).parent
 BUILTINS = {"ValueError", "TypeError", "RuntimeError", "FileExistsError", "FileNotFoundError", "OSError",
             "KeyError", "IndexError"}
 
-#: Modules being converted right now (empty once done).
-PENDING = {"reconstruction/pipeline.py", "io/figures.py"}
+#: Modules exempt from the check (none: every deliberate raise uses the package's classes).
+PENDING: set[str] = set()
 
 #: (module, built-in) pairs that are genuine re-raises of an error the OS produced, with why. ``raise`` and
 #: ``raise exc`` (a name, not a call) are not flagged at all: they pass on what something else raised.

@@ -158,3 +158,20 @@ def test_importers_do_not_take_subject_ids_from_folder_names(tmp_path, shared_da
     acq = io.load_uw_psm(shared_data / "uw_psmimages" / "gray.txt")
     assert acq.metadata.subject_id == ""  # folder names may hold a person's name
     assert "/" not in acq.metadata.source  # no absolute paths in files we write
+
+
+@pytest.mark.parametrize("compress", [False, True])
+def test_height_tiff_round_trip_uncompressed_and_zlib(tmp_path, compress):
+    """Uncompressed (the default) and zlib files (written by earlier versions) read back bit for bit, NaN kept,
+    with the pixel size in the resolution tags that other readers use (10 / 0.05 mm = 200 px per cm)."""
+    import tifffile
+
+    z = np.linspace(-0.1, 0.1, 24 * 32, dtype=np.float32).reshape(24, 32)
+    z[0, :3] = np.nan
+    path = io.write_height_tiff(tmp_path / "h.tif", z, pixel_size_mm=0.05, compress=compress)
+    back, px, unit = io.read_height_tiff(path)
+    assert np.array_equal(back, z, equal_nan=True) and px == 0.05 and unit == "mm"
+    with tifffile.TiffFile(path) as tf:
+        page = tf.pages[0]
+        assert (page.compression == tifffile.COMPRESSION.ADOBE_DEFLATE) == compress
+        assert page.tags["XResolution"].value == (200, 1) and page.tags["ResolutionUnit"].value == 3

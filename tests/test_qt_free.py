@@ -17,8 +17,8 @@ import napari_skinps
 
 FORBIDDEN = ("qtpy", "PyQt5", "PyQt6", "PySide2", "PySide6", "napari", "magicgui", "matplotlib", "pyvista",
              "pyvistaqt", "vtk", "vtkmodules")
-#: Modules allowed one of them (figures draw with matplotlib's Agg canvas, no GUI backend).
-ALLOWED = {"napari_skinps.io.figures": {"matplotlib"}}
+#: Modules allowed one of them (none today: the report figures are drawn with OpenCV).
+ALLOWED: dict[str, set[str]] = {}
 
 ALL = sorted(m.name for m in pkgutil.walk_packages(napari_skinps.__path__, "napari_skinps."))
 # allowed modules last: once they have imported e.g. matplotlib, a later offender would go unseen

@@ -14,5 +14,5 @@ Modules
     report   a measurement report as CSV and JSON (units, settings, ROI geometry, pseudonymous metadata).
     x3p      height maps as ISO 25178-72 X3P, written and read back (checksums verified).
     meshes   height maps as triangle meshes: grid triangulation, PLY and binary STL.
-    figures  PNG report figures of a reconstruction (matplotlib Agg; never imported by computation modules).
+    figures  PNG report figures of a reconstruction, drawn with OpenCV colour maps (no matplotlib).
 """

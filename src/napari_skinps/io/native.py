@@ -47,7 +47,7 @@ import numpy as np
 import tifffile
 
 from ..acquisition import Acquisition, AcquisitionError, AcquisitionMetadata, GroundTruth
-from ..errors import SkinpsError
+from ..errors import InputNotFoundError, OutputExistsError, SkinpsError
 
 __all__ = [
     "FORMAT_VERSION",
@@ -87,9 +87,9 @@ def atomic_write(path: str | os.PathLike, *, overwrite: bool = False):
     """
     path = Path(path)
     if path.exists() and not overwrite:
-        raise FileExistsError(f"{path} exists; refusing to overwrite it (pass overwrite=True / --overwrite)")
+        raise OutputExistsError(f"{path} exists; refusing to overwrite it (pass overwrite=True / --overwrite)")
     if not path.parent.is_dir():
-        raise FileNotFoundError(f"folder {path.parent} does not exist")
+        raise InputNotFoundError(f"folder {path.parent} does not exist")
     fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".part", dir=path.parent)
     os.close(fd)
     tmp = Path(tmp)
@@ -104,10 +104,10 @@ def atomic_write(path: str | os.PathLike, *, overwrite: bool = False):
             try:
                 os.link(tmp, path)
             except FileExistsError:
-                raise FileExistsError(f"{path} appeared while writing; refusing to overwrite it") from None
+                raise OutputExistsError(f"{path} appeared while writing; refusing to overwrite it") from None
             except OSError:  # file systems without hard links
                 if path.exists():
-                    raise FileExistsError(f"{path} exists; refusing to overwrite it") from None
+                    raise OutputExistsError(f"{path} exists; refusing to overwrite it") from None
                 os.replace(tmp, path)
     finally:
         tmp.unlink(missing_ok=True)
@@ -134,7 +134,7 @@ def write_acquisition(acq: Acquisition, path: str | os.PathLike, *, overwrite: b
     if not path.name.endswith(SUFFIX):
         path = path.with_name(path.name + SUFFIX)
     if overwrite and path.is_file() and _is_raw_capture(path):
-        raise FileExistsError(f"{path} is a raw capture; it is never overwritten — write to another file")
+        raise OutputExistsError(f"{path} is a raw capture; it is never overwritten — write to another file")
     extra_series = []
     if acq.mask is not None:
         extra_series.append(("mask", acq.mask.astype(np.uint8) * 255))
@@ -191,7 +191,7 @@ def read_acquisition(path: str | os.PathLike, *, allow_incomplete: bool = False)
     """
     path = Path(path)
     if not path.is_file():
-        raise FileNotFoundError(f"{path}: no such file")
+        raise InputNotFoundError(f"{path}: no such file")
     try:
         with tifffile.TiffFile(path) as tf:
             meta = tf.shaped_metadata
@@ -240,12 +240,15 @@ def read_acquisition(path: str | os.PathLike, *, allow_incomplete: bool = False)
 
 # ---------------------------------------------------------------------------------------------- height maps
 def write_height_tiff(path: str | os.PathLike, height: np.ndarray, *, pixel_size_mm: float | None,
-                      unit: str | None = None, overwrite: bool = False, extra: dict | None = None) -> Path:
+                      unit: str | None = None, overwrite: bool = False, extra: dict | None = None,
+                      compress: bool = False) -> Path:
     """Write a (H, W) height map as float32 TIFF, atomically.
 
     The pixel size goes into the TIFF resolution tags (pixels per cm) so that Fiji/ImageJ and other readers
     show mm; the JSON description holds ``unit``, ``pixel_size_mm`` and ``extra``. NaN (outside the mask) is
-    kept.
+    kept. Uncompressed by default, readable by any TIFF reader: zlib saves ~8 % on a float32 height map at
+    ~50× the write time (``benchmarks/results/process.md``); ``compress=True`` writes zlib level 1 (files
+    written either way, and those of earlier versions, read back alike).
     """
     height = np.asarray(height, dtype=np.float32)
     if height.ndim != 2:
@@ -255,13 +258,14 @@ def write_height_tiff(path: str | os.PathLike, height: np.ndarray, *, pixel_size
     if pixel_size_mm:
         tags = {"resolution": (10.0 / pixel_size_mm, 10.0 / pixel_size_mm), "resolutionunit": "CENTIMETER"}
     with atomic_write(path, overwrite=overwrite) as tmp:
-        tifffile.imwrite(tmp, height, photometric="minisblack", **_COMPRESSION, **tags,
+        tifffile.imwrite(tmp, height, photometric="minisblack", **(_COMPRESSION if compress else {}), **tags,
                          metadata={"unit": unit, "pixel_size_mm": pixel_size_mm, **(extra or {})})
     return Path(path)
 
 
 def read_height_tiff(path: str | os.PathLike) -> tuple[np.ndarray, float | None, str]:
-    """``(height (H, W) float32, pixel_size_mm or None, unit)`` of a file from :func:`write_height_tiff`."""
+    """``(height (H, W) float32, pixel_size_mm or None, unit)`` of a file from :func:`write_height_tiff`
+    (uncompressed or zlib, as every version wrote)."""
     with tifffile.TiffFile(path) as tf:
         height = tf.asarray().astype(np.float32, copy=False)
         meta = (tf.shaped_metadata or [{}])[0] or {}
@@ -280,7 +284,7 @@ def _read_image(path: Path) -> np.ndarray:
     import cv2  # OpenCV keeps 16-bit PNGs (Pillow drops them to 8 bits)
 
     if not path.is_file():
-        raise FileNotFoundError(f"{path}: image file not found")
+        raise InputNotFoundError(f"{path}: image file not found")
     if path.suffix.lower() in (".tif", ".tiff"):
         img = tifffile.imread(path)
     else:
@@ -377,7 +381,7 @@ def load_uw_psm(list_file: str | os.PathLike, *, lights_file: str | os.PathLike 
     """
     list_file = Path(list_file)
     if not list_file.is_file():
-        raise FileNotFoundError(f"{list_file}: no such list file")
+        raise InputNotFoundError(f"{list_file}: no such list file")
     lines = [ln.strip() for ln in list_file.read_text().splitlines() if ln.strip()]
     try:
         count = int(lines[0])
@@ -418,7 +422,7 @@ def load_image_folder(folder: str | os.PathLike, *, lights_file: str | os.PathLi
     """
     folder = Path(folder)
     if not folder.is_dir():
-        raise FileNotFoundError(f"{folder}: no such folder")
+        raise InputNotFoundError(f"{folder}: no such folder")
     if lights_file is None:
         for cand in ("lights.txt", "light_directions.txt"):
             if (folder / cand).is_file():
@@ -464,7 +468,7 @@ def detect_format(path: str | os.PathLike) -> str:
         if (path / "filenames.txt").is_file() and (path / "light_directions.txt").is_file():
             return "diligent"
         return "folder"
-    raise FileNotFoundError(f"{path}: no such file or folder")
+    raise InputNotFoundError(f"{path}: no such file or folder")
 
 
 def load_acquisition(path: str | os.PathLike, **kwargs) -> Acquisition:

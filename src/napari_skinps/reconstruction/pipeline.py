@@ -27,6 +27,7 @@ import numpy as np
 
 from .. import __version__
 from ..acquisition import CHANNELS, DERIVED_GREY, Acquisition
+from ..errors import OutputWriteError
 from .integration import INTEGRATORS, IntegrationError, integrate
 from .photometric_stereo import NormalMap, PhotometricStereoError, _check_dark_fraction, photometric_stereo
 from ..validation.metrics import angular_error_deg, height_rms, relief
@@ -72,7 +73,12 @@ class ReconstructionSettings:
         One of :data:`INTEGRATOR_CHOICES`: a registered integrator (see
         :mod:`napari_skinps.reconstruction.integration`) or ``"auto"`` (:func:`resolve_integrator`, per channel).
     robust : bool
-        Use the robust PS estimator (for many lights with shadows and highlights) instead of least squares.
+        ``True`` is ``ps_method="robust"`` (the older spelling, kept); after construction it tells whether
+        ``ps_method`` is ``"robust"``.
+    ps_method : str
+        PS estimator, one of :data:`~napari_skinps.reconstruction.photometric_stereo.PS_METHOD_CHOICES` (an alias
+        of :data:`~napari_skinps.reconstruction.photometric_stereo.PS_METHODS` becomes its canonical name):
+        ``"lsq"`` (default, least squares) or ``"robust"`` (for many lights with shadows and highlights).
     dark_fraction : float
         Shadow threshold in [0, 1), a fraction of each pixel's reference brightness; observations at or below it
         are rejected while at least 3 lights remain. Saturated observations are always rejected. 0 keeps every
@@ -83,24 +89,29 @@ class ReconstructionSettings:
     IntegrationError
         Unknown integrator (the message lists the valid ones).
     PhotometricStereoError
-        ``dark_fraction`` outside [0, 1).
+        ``dark_fraction`` outside [0, 1); an unknown ``ps_method``, or ``robust=True`` with another method.
     """
 
     channels: str | tuple[str, ...] = "all"
     integrator: str = "auto"
     robust: bool = False
+    ps_method: str = "lsq"
     dark_fraction: float = DEFAULT_DARK_FRACTION
 
     def __post_init__(self):
-        if not isinstance(self.channels, str):
-            object.__setattr__(self, "channels", tuple(self.channels))
-        resolve_integrator(self.integrator, None)  # validates the name before any work
-        object.__setattr__(self, "dark_fraction", _check_dark_fraction(self.dark_fraction))
+        from .photometric_stereo import canonical_ps_method
 
-    @property
-    def ps_method(self) -> str:
-        """The :data:`~napari_skinps.reconstruction.photometric_stereo.PS_METHODS` name: "robust" or "lsq"."""
-        return "robust" if self.robust else "lsq"
+        set_ = lambda name, value: object.__setattr__(self, name, value)  # noqa: E731 (frozen dataclass)
+        if not isinstance(self.channels, str):
+            set_("channels", tuple(self.channels))
+        resolve_integrator(self.integrator, None)  # validates the name before any work
+        method = canonical_ps_method(self.ps_method)
+        if self.robust and method not in ("lsq", "robust"):  # "lsq" is the default: robust=True chose
+            raise PhotometricStereoError(f"robust=True means ps_method='robust' but ps_method={self.ps_method!r} "
+                                         "was given; give only ps_method")
+        set_("ps_method", "robust" if self.robust else method)
+        set_("robust", self.ps_method == "robust")
+        set_("dark_fraction", _check_dark_fraction(self.dark_fraction))
 
 
 @dataclass(frozen=True, eq=False)
@@ -184,8 +195,9 @@ def reconstruct(acq: Acquisition, settings: ReconstructionSettings | None = None
         How to reconstruct; default ``ReconstructionSettings()``.
     progress : callable(message, fraction), optional
     **options
-        Fields of :class:`ReconstructionSettings` (``channels``, ``integrator``, ``robust``, ``dark_fraction``)
-        replacing those of ``settings``: ``reconstruct(acq, integrator="lsq")`` works without a settings object.
+        Fields of :class:`ReconstructionSettings` (``channels``, ``integrator``, ``ps_method``, ``robust``,
+        ``dark_fraction``) replacing those of ``settings``: ``reconstruct(acq, integrator="lsq")`` works without
+        a settings object; ``ps_method`` replaces the method of robust ``settings`` too.
 
     Returns
     -------
@@ -195,6 +207,8 @@ def reconstruct(acq: Acquisition, settings: ReconstructionSettings | None = None
     from ..calibration.file import ensure_calibrated
 
     # validated before any work; an unknown option is the settings' TypeError ("unexpected keyword argument")
+    if "ps_method" in options:  # a robust=True copied from settings would override it
+        options.setdefault("robust", False)
     settings = dataclasses.replace(ReconstructionSettings() if settings is None else settings, **options)
 
     acq = ensure_calibrated(acq)  # the calibration the acquisition names, applied once (no-op without one)
@@ -330,8 +344,9 @@ def write_reconstruction(rec: Reconstruction, out_dir: str | os.PathLike, *, ove
     """Write the public output layout into ``out_dir`` (see README "Output layout").
 
     ``out_dir/<channel>/normals.npy`` (H, W, 3) float32, ``albedo.tif`` float32, ``height.tif`` float32 (pixel
-    size in the resolution tags, unit in its description), ``n_lights.tif`` uint16, ``mask.png``;
-    ``out_dir/report.json``. Everything is written into a temporary folder beside ``out_dir`` and renamed into
+    size in the resolution tags, unit in its description), ``n_lights.tif`` uint16 (the TIFFs uncompressed),
+    ``mask.png``; ``out_dir/report.json``; with ``figures`` (e.g. :func:`napari_skinps.io.figures.write_figures`)
+    the PNGs it writes, named in the report. Everything is written into a temporary folder beside ``out_dir`` and renamed into
     place at the end, so a failure leaves nothing half-written. Safety: a non-empty ``out_dir`` is refused
     unless ``overwrite``; even then only a previous napari-skinps output folder is replaced (swapped out,
     then deleted), never a folder holding anything else, one of ``inputs``, or the working/home folder.
@@ -352,13 +367,15 @@ def write_reconstruction(rec: Reconstruction, out_dir: str | os.PathLike, *, ove
         for ch, res in rec.results.items():
             d = tmp / ch
             d.mkdir()
-            np.save(d / "normals.npy", res.normals.astype(np.float32))
-            tifffile.imwrite(d / "albedo.tif", res.albedo.astype(np.float32), compression="zlib")
+            # uncompressed: zlib saved ~8 % on these float maps at ~50× the write time (benchmarks/bench_process.py)
+            np.save(d / "normals.npy", np.asarray(res.normals, dtype=np.float32))
+            tifffile.imwrite(d / "albedo.tif", np.asarray(res.albedo, dtype=np.float32), photometric="minisblack")
             write_height_tiff(d / "height.tif", res.height, pixel_size_mm=rec.pixel_size_mm, unit=res.height_unit,
                               extra={"channel": ch, "integrator": res.integrator})
-            tifffile.imwrite(d / "n_lights.tif", res.normal_map.n_lights.astype(np.uint16), compression="zlib")
+            tifffile.imwrite(d / "n_lights.tif", np.asarray(res.normal_map.n_lights, dtype=np.uint16),
+                             photometric="minisblack")
             if not cv2.imwrite(str(d / "mask.png"), res.mask.astype(np.uint8) * 255):
-                raise OSError(f"could not write {d / 'mask.png'}")
+                raise OutputWriteError(f"could not write {d / 'mask.png'}")
         acq = rec.acquisition
         report = {
             "software": _versions(),
