@@ -94,7 +94,7 @@ NO_PARSER = textwrap.dedent('''
 
 def skinps_command() -> list[str]:
     exe = Path(sys.executable).with_name("skinps")
-    return [str(exe)] if exe.is_file() else [sys.executable, "-c", "from napari_skinps.cli.main import main; main()"]
+    return [str(exe)] if exe.is_file() else [sys.executable, "-c", "from napari_skinps.cli.app import main; main()"]
 
 
 def write_input(folder: Path, side: int) -> float:

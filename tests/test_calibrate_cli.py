@@ -16,7 +16,7 @@ from napari_skinps.calibration import colour_checker as cc
 from napari_skinps.io import native as io
 from napari_skinps.acquisition import Acquisition
 from napari_skinps.calibration.file import Calibration, ensure_calibrated, read_calibration, write_calibration
-from napari_skinps.cli.main import main
+from napari_skinps.cli.app import main
 
 
 CORNERS = rotated(8.0)

@@ -14,7 +14,7 @@ from napari_skinps.calibration.errors import CalibrationError
 from napari_skinps.calibration.file import Calibration, read_calibration
 from napari_skinps.calibration.workflow import ScaleSettings, linear_rgb, run_scale, save_calibration
 from napari_skinps.calibration.workflow_stacks import FlatFieldSettings, LightsSettings, StackSource, run_lights
-from napari_skinps.cli.main import main
+from napari_skinps.cli.app import main
 from napari_skinps.io import native as io
 
 RGB = ("red", "green", "blue")

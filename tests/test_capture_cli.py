@@ -7,7 +7,7 @@ from napari_skinps.reconstruction import pipeline
 from napari_skinps.calibration.exposure import ExposureBalance
 from napari_skinps.calibration.file import Calibration, write_calibration
 from napari_skinps.calibration.scale import PixelScale
-from napari_skinps.cli.main import main
+from napari_skinps.cli.app import main
 from napari_skinps.hardware import rig as rig_module
 from napari_skinps.hardware import sequence
 from napari_skinps.hardware.capture_records import IncompleteCaptureError

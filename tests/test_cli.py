@@ -11,7 +11,7 @@ import pytest
 import tifffile
 
 from napari_skinps.io import native as io
-from napari_skinps.cli.main import main
+from napari_skinps.cli.app import main
 
 from analytic import sphere_acquisition
 
@@ -170,7 +170,7 @@ def test_quiet_on_every_command_that_prints_progress(sphere_file, tmp_path, caps
 
 
 def test_console_script_runs():
-    res = subprocess.run([sys.executable, "-m", "napari_skinps.cli.main", "--version"], capture_output=True, text=True)
+    res = subprocess.run([sys.executable, "-m", "napari_skinps.cli.app", "--version"], capture_output=True, text=True)
     assert res.returncode == 0 and "napari-skinps" in res.stdout
 
 
@@ -255,7 +255,7 @@ def test_render_writes_a_synthetic_acquisition_with_ground_truth(tmp_path, capsy
 def test_shared_option_helpers_spell_options_alike():
     import argparse
 
-    from napari_skinps.cli.main import add_mm_option, quiet_parent
+    from napari_skinps.cli.app import add_mm_option, quiet_parent
 
     p = argparse.ArgumentParser(parents=[quiet_parent()])
     add_mm_option(p, "--reference-pixel-size-mm", old=("--reference-pixel-size",), help="pixel size (mm)")
@@ -266,12 +266,33 @@ def test_shared_option_helpers_spell_options_alike():
 
 
 def test_the_parser_imports_neither_scikit_image_nor_tifffile():
-    # every skinps call builds the whole parser: the choices come from light modules (the work's imports are
-    # inside each command's run), so ``skinps --help`` / ``info`` do not pay for scikit-image and tifffile
-    code = ("import sys; from napari_skinps.cli.main import _parser; _parser(); "
+    # ``skinps --help`` builds the whole parser: the choices come from light modules (the work's imports are
+    # inside each command's run), so it does not pay for scikit-image and tifffile
+    code = ("import sys; from napari_skinps.cli.app import _parser; _parser(); "
             "print(sorted({'skimage', 'tifffile'} & {m.split('.')[0] for m in sys.modules}))")
     res = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     assert res.stdout.strip() == "[]", res.stdout + res.stderr
+
+
+def test_a_command_builds_only_its_own_parser():
+    # ``skinps measure`` must not import the rig's or the polarisation stage's code to parse its options
+    code = ("import sys; from napari_skinps.cli.app import _parser; "
+            "a = _parser('measure').parse_args(['measure', 'x', '-o', 'r.csv']); print(a.command); "
+            "print(sorted(m for m in sys.modules if m.startswith(('napari_skinps.hardware', "
+            "'napari_skinps.polarisation', 'napari_skinps.calibration', 'napari_skinps.validation.workflow'))))")
+    res = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert res.stdout.split() == ["measure", "[]"], res.stdout + res.stderr
+
+
+def test_global_options_before_the_command_still_find_it(tmp_path):
+    # --debug before the command: the command is still found (its parser alone is built) and runs
+    from analytic import sphere_acquisition
+    from napari_skinps.io.native import write_acquisition
+
+    path = write_acquisition(sphere_acquisition((32, 40)), tmp_path / "s.skinps.tif")
+    assert main(["--debug", "info", str(path)]) == 0
+    with pytest.raises(FileNotFoundError):  # --debug: the error itself, not the one-line message
+        main(["--debug", "info", str(tmp_path / "missing.skinps.tif")])
 
 
 def test_light_choice_tuples_are_the_registries_names():

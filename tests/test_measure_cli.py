@@ -148,7 +148,7 @@ def test_a_failing_output_leaves_no_partial_output(sine_tif, tmp_path, monkeypat
 
 def _option_choices(command: str) -> dict:
     """``{dest: choices}`` of a command's options, as argparse holds them."""
-    from napari_skinps.cli.main import _parser
+    from napari_skinps.cli.app import _parser
 
     sub = next(a for a in _parser()._actions if a.dest == "command").choices[command]
     return {a.dest: a.choices for a in sub._actions if a.choices}

@@ -4,9 +4,9 @@ Modules
 -------
 ::
 
-    main      the ``skinps`` parser, the core commands (reconstruct, convert, view, ...) and ``main``
+    app       the ``skinps`` parser, the core commands (reconstruct, convert, view, ...) and ``main``
     commands  the other commands, one module each (``measure``, ``correct``, ``validate``, ``capture``, ...)
 """
-from .main import main
+from .app import main
 
 __all__ = ["main"]

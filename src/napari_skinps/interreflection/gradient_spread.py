@@ -30,7 +30,7 @@ import numpy as np
 from scipy import ndimage
 from scipy.sparse import linalg as splinalg
 
-from ..errors import SkinpsError
+from .errors import InterreflectionError
 
 __all__ = ["SPREAD_PATHS", "GradientSpreadParams", "InterreflectionError", "integrability_residual",
            "spread_gradients"]
@@ -41,10 +41,6 @@ _SIGMA_PER_CUTOFF = math.sqrt(math.log(2) / (2 * math.pi ** 2))
 SPREAD_PATHS = ("linear", "quadratic")
 #: ``cg_maxiter`` that turns the integrability optimisation on (truncated CG ~1 µm from converged; the dock's box).
 OPTIMISED_CG_ITERATIONS = 4
-
-
-class InterreflectionError(SkinpsError, ValueError):
-    """Invalid input to the interreflection correction; the message names the argument and the problem."""
 
 
 @dataclass(frozen=True)
@@ -188,7 +184,6 @@ def _highpass(a: np.ndarray, cutoff_mm: float | None, pixel_size_mm: float) -> n
     for idx in np.ndindex(*a.shape[:-2]):
         low[idx] = cv2.resize(coarse[idx].astype(np.float32), (W + pw, H + ph), interpolation=cv2.INTER_LINEAR)
     return a - low[..., :H, :W]
-
 
 
 def spread_gradients(g: dict, *, pixel_size_mm: float, valid: np.ndarray,

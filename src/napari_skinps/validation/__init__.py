@@ -4,6 +4,8 @@ Modules
 -------
 ::
 
+    errors               RegistrationError, the registration's error (a SkinpsError and ValueError); the
+                         metrics' ValidationError is in metrics.
     metrics              Accuracy measures against ground truth: angular error of normals, residual of heights.
     reference            Accuracy against a reference device (thesis §4.6.1, §4.7.1; Tables 4.1, 4.2, 4.5–4.7).
     reference_io         Files of the reference validation: reference heights, marker files, study manifests, output folders.

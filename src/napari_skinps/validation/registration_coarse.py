@@ -15,17 +15,13 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..errors import SkinpsError
+from .errors import RegistrationError
 
 __all__ = ["AUTO_SWEEP_BELOW", "COARSE_METHODS", "RegistrationError", "check_height_map", "check_pixel_size", "coarse_register",
            "fill_nan", "planar_points", "target_cloud"]
 
 #: Longest side of our map on the common coarse grid, pixels (bounds the cost of the FFTs).
 COARSE_MAX_SIDE = 640
-
-
-class RegistrationError(SkinpsError, ValueError):
-    """Invalid input to a registration; the message names the argument and the offending value."""
 
 
 def check_height_map(height, name: str) -> np.ndarray:

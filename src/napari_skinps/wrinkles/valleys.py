@@ -27,15 +27,11 @@ import numbers
 import numpy as np
 from scipy import ndimage
 
-from ..errors import SkinpsError
+from .errors import SegmentationError
 from ..roughness.filters import gaussian_weights
 from ..roughness.result import RoughnessError, valid_data
 
 __all__ = ["SegmentationError", "check_height", "check_pixel_size", "masked_lowpass", "valley_depth"]
-
-
-class SegmentationError(SkinpsError, ValueError):
-    """Invalid input to the wrinkle segmentation; the message names the argument and the problem."""
 
 
 def _is_real(v) -> bool:

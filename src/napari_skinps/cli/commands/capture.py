@@ -25,7 +25,7 @@ import argparse
 import sys
 from pathlib import Path
 
-from ..main import quiet_parent
+from ..app import quiet_parent
 
 
 def _exposure(text: str) -> tuple[str, int]:

@@ -31,7 +31,7 @@ def add_parser(subparsers):
     from ...interreflection.correction import CORRECTION_METHODS
     from ...interreflection.workflow import CorrectionSettings
     from ...reconstruction.pipeline import INTEGRATOR_CHOICES
-    from ..main import add_mm_option, quiet_parent
+    from ..app import add_mm_option, quiet_parent
 
     p = subparsers.add_parser("correct", help="interreflection correction of a red/green/blue reconstruction",
                               description=__doc__.split("\n\n")[0], parents=[quiet_parent()])

@@ -19,7 +19,7 @@ from pathlib import Path
 def add_parser(subparsers):
     # settings only (light): the measurement itself (scikit-image, via the segmentation) is imported by run()
     from ...roughness.settings import FORM_CHOICES, MEMBERSHIP_RULES, SEGMENTATION_CHOICES, MeasurementSettings
-    from ..main import add_mm_option
+    from ..app import add_mm_option
 
     defaults = MeasurementSettings()
 

@@ -24,7 +24,7 @@ def add_parser(subparsers) -> None:
     from ...polarisation.specular_shape import LIGHT_MODES, SPECULAR_MODELS
     from ...polarisation.workflow import PolarisationSettings
     from ...reconstruction.integration import INTEGRATORS
-    from ..main import add_mm_option, quiet_parent
+    from ..app import add_mm_option, quiet_parent
 
     d = PolarisationSettings()
     p = subparsers.add_parser("polarisation", help="separate specular/diffuse light, DOP maps, Umov tables, "

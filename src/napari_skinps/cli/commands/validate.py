@@ -20,7 +20,7 @@ from ...errors import UsageError
 
 def add_parser(subparsers) -> None:
     from ...validation.workflow import COARSE_CHOICES, ICP_CHOICES, ValidationSettings
-    from ..main import add_mm_option, quiet_parent
+    from ..app import add_mm_option, quiet_parent
 
     defaults = ValidationSettings()
 
@@ -64,7 +64,7 @@ def run(args) -> int:
     from ...validation.reference import ValidationTable
     from ...validation.reference_io import check_output_dir, read_manifest, write_study, write_subject_validation
     from ...validation.workflow import ValidationSettings, run_study, validate_folder
-    from ..main import Progress
+    from ..app import Progress
 
     settings = ValidationSettings(reference_pixel_size_mm=args.reference_pixel_size_mm, coarse=args.coarse,
                                   icp=args.icp, with_scale=not args.rigid, channels=args.channels)

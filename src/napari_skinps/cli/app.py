@@ -90,37 +90,33 @@ class Progress:
                   file=sys.stderr, flush=True)
 
 
-def _parser() -> argparse.ArgumentParser:
-    ap = argparse.ArgumentParser(prog="skinps", description="3D skin microrelief by multispectral photometric stereo")
-    ap.add_argument("--version", action="version", version=f"napari-skinps {__version__}")
-    ap.add_argument("--debug", action="store_true", help="show the full traceback of an error")
-    sub = ap.add_subparsers(dest="command", required=True, metavar="COMMAND")
+def _recon_options(p, defaults) -> None:
+    """Options of demo and reconstruct (``-q`` comes from :func:`quiet_parent`)."""
+    p.add_argument("--channel", choices=CHANNEL_CHOICES, default=None, action="append", dest="channels",
+                   help="channel to reconstruct (repeatable; default: all stored channels)")
+    p.add_argument("--integrator", choices=_integrators(), default=defaults.integrator,
+                   help="normal integration: fft (Frankot–Chellappa), dct (Poisson, Neumann), lsq (masked "
+                        "least squares); auto (default): lsq when a mask leaves pixels out, else dct")
+    p.add_argument("--ps-method", choices=_ps_methods(), default=defaults.ps_method,
+                   help=f"PS estimator: lsq (least squares) or robust (trimmed + Tukey IRLS: many lights, "
+                        f"shadows, highlights) (default {defaults.ps_method})")
+    p.add_argument("--robust", action="store_true", help="the same as --ps-method robust")
+    p.add_argument("--dark-fraction", type=float, default=None, metavar="F",
+                   help=f"shadow threshold as a fraction of each pixel's brightest light (default "
+                        f"{defaults.dark_fraction:g}; 0 keeps every positive value)")
+    p.add_argument("--overwrite", action="store_true", help="replace an existing output folder")
+    p.add_argument("--no-figures", action="store_true", help="skip the PNG figures")
 
-    defaults = _recon_defaults()
 
-    def recon_options(p):  # demo and reconstruct (with -q from quiet_parent)
-        p.add_argument("--channel", choices=CHANNEL_CHOICES, default=None, action="append", dest="channels",
-                       help="channel to reconstruct (repeatable; default: all stored channels)")
-        p.add_argument("--integrator", choices=_integrators(), default=defaults.integrator,
-                       help="normal integration: fft (Frankot–Chellappa), dct (Poisson, Neumann), lsq (masked "
-                            "least squares); auto (default): lsq when a mask leaves pixels out, else dct")
-        p.add_argument("--ps-method", choices=_ps_methods(), default=defaults.ps_method,
-                       help=f"PS estimator: lsq (least squares) or robust (trimmed + Tukey IRLS: many lights, "
-                            f"shadows, highlights) (default {defaults.ps_method})")
-        p.add_argument("--robust", action="store_true", help="the same as --ps-method robust")
-        p.add_argument("--dark-fraction", type=float, default=None, metavar="F",
-                       help=f"shadow threshold as a fraction of each pixel's brightest light (default "
-                            f"{defaults.dark_fraction:g}; 0 keeps every positive value)")
-        p.add_argument("--overwrite", action="store_true", help="replace an existing output folder")
-        p.add_argument("--no-figures", action="store_true", help="skip the PNG figures")
-
-    quiet = [quiet_parent()]
-    p = sub.add_parser("demo", help="reconstruct the bundled synthetic skin sample", parents=quiet)
+def _add_demo(sub) -> None:
+    p = sub.add_parser("demo", help="reconstruct the bundled synthetic skin sample", parents=[quiet_parent()])
     p.add_argument("-o", "--output", type=Path, default=Path("skinps-demo"), help="output folder (default ./skinps-demo)")
-    recon_options(p)
-
+    _recon_options(p, _recon_defaults())
     p.add_argument("--napari", action="store_true", help="then open the sample in napari and reconstruct it there")
 
+
+def _add_view(sub) -> None:
+    defaults = _recon_defaults()
     p = sub.add_parser("view", help="open napari with an acquisition and the Reconstruction dock, and run it")
     p.add_argument("path", type=Path, nargs="?", help="acquisition (default: the bundled sample)")
     p.add_argument("--integrator", choices=_integrators(), default=defaults.integrator)
@@ -131,17 +127,23 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--lights", type=Path, help="lights file for an image folder")
     add_mm_option(p, "--pixel-size-mm", help="override / set the pixel size (mm)")
 
-    p = sub.add_parser("reconstruct", help="reconstruct an acquisition per colour channel", parents=quiet)
+
+def _add_reconstruct(sub) -> None:
+    p = sub.add_parser("reconstruct", help="reconstruct an acquisition per colour channel", parents=[quiet_parent()])
     p.add_argument("path", type=Path, help=".skinps.tif file, DiLiGenT folder, UW list .txt, or image folder")
     p.add_argument("-o", "--output", type=Path, required=True, help="output folder")
     p.add_argument("--lights", type=Path, help="lights file for an image folder")
     add_mm_option(p, "--pixel-size-mm", help="override / set the pixel size (mm)")
-    recon_options(p)
+    _recon_options(p, _recon_defaults())
 
+
+def _add_info(sub) -> None:
     p = sub.add_parser("info", help="describe an acquisition")
     p.add_argument("path", type=Path)
 
-    p = sub.add_parser("convert", help="import an acquisition into the .skinps.tif format", parents=quiet)
+
+def _add_convert(sub) -> None:
+    p = sub.add_parser("convert", help="import an acquisition into the .skinps.tif format", parents=[quiet_parent()])
     p.add_argument("path", type=Path)
     p.add_argument("-o", "--output", type=Path, required=True)
     p.add_argument("--lights", type=Path, help="lights file for an image folder")
@@ -151,12 +153,14 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--body-site", default=None)
     p.add_argument("--overwrite", action="store_true")
 
+
+def _add_render(sub) -> None:
     from ..synthetic.rendering import BIT_DEPTHS, SkinSampleSettings  # the library's defaults (numpy only)
 
     sample = SkinSampleSettings()
     size = sample.shape[0]
     field_mm = round(size * sample.pixel_size_mm, 6)
-    p = sub.add_parser("render", help="render a synthetic skin acquisition with ground truth", parents=quiet)
+    p = sub.add_parser("render", help="render a synthetic skin acquisition with ground truth", parents=[quiet_parent()])
     p.add_argument("-o", "--output", type=Path, required=True)
     p.add_argument("--size", type=int, default=size, help=f"image side in pixels (default {size})")
     add_mm_option(p, "--field-mm", default=field_mm, help=f"field of view side in mm (default {field_mm:g})")
@@ -166,22 +170,46 @@ def _parser() -> argparse.ArgumentParser:
         p.add_argument(f"--no-{eff}", action="store_true", help=f"switch {eff} off")
     p.add_argument("--overwrite", action="store_true")
 
-    for name, module in _command_modules().items():
-        module.add_parser(sub)
-    return ap
+
+#: The core commands (defined here); the others are the modules of :mod:`.commands`.
+_CORE = {"demo": _add_demo, "view": _add_view, "reconstruct": _add_reconstruct, "info": _add_info,
+         "convert": _add_convert, "render": _add_render}
 
 
-def _command_modules() -> dict:
-    """``napari_skinps.cli.commands.<name>`` modules, each one CLI command (``a_b`` is the command ``a-b``; kept light:
-    heavy imports inside run)."""
-    import importlib
+def _command_names() -> list[str]:
+    """Every command name, without importing the command modules."""
     import pkgutil
 
     from . import commands
 
-    return {m.name: importlib.import_module(f"{commands.__name__}.{m.name}")
-            for m in sorted(pkgutil.iter_modules(commands.__path__), key=lambda m: m.name)
-            if not m.name.startswith("_")}
+    return [*_CORE, *(m.name.replace("_", "-") for m in sorted(pkgutil.iter_modules(commands.__path__),
+                                                               key=lambda m: m.name) if not m.name.startswith("_"))]
+
+
+def _parser(only: str | None = None) -> argparse.ArgumentParser:
+    """The ``skinps`` parser; with ``only`` (a command name) just that command's sub-parser is built.
+
+    Building a command's options imports its stage (for the registries' choices and the settings' defaults), so
+    a run builds only its own command: ``skinps measure`` does not import the hardware or polarisation code.
+    ``skinps --help`` and unknown commands get the full parser.
+    """
+    ap = argparse.ArgumentParser(prog="skinps", description="3D skin microrelief by multispectral photometric stereo")
+    ap.add_argument("--version", action="version", version=f"napari-skinps {__version__}")
+    ap.add_argument("--debug", action="store_true", help="show the full traceback of an error")
+    sub = ap.add_subparsers(dest="command", required=True, metavar="COMMAND")
+    for name in ([only] if only is not None else _command_names()):
+        if name in _CORE:
+            _CORE[name](sub)
+        else:
+            _command_module(name).add_parser(sub)
+    return ap
+
+
+def _command_module(name: str):
+    """The module of the command ``name`` (``specular-table`` is ``commands/specular_table.py``)."""
+    import importlib
+
+    return importlib.import_module(f"{__package__}.commands.{name.replace('-', '_')}")
 
 
 def _channels(args) -> str | list[str]:
@@ -295,7 +323,9 @@ def _view(acq, args) -> int:
 
 
 def main(argv: list[str] | None = None) -> int:
-    args = _parser().parse_args(argv)
+    argv = sys.argv[1:] if argv is None else list(argv)
+    command = next((a for a in argv if not a.startswith("-")), None)  # global options may come first
+    args = _parser(command if command in _command_names() else None).parse_args(argv)
     try:
         if args.command == "demo":
             from ..synthetic.sample import SAMPLE_PATH, load_sample
@@ -313,7 +343,7 @@ def main(argv: list[str] | None = None) -> int:
         builtin = {"info": _info, "convert": _convert, "render": _render}
         if args.command in builtin:
             return builtin[args.command](args)
-        return _command_modules()[args.command.replace("-", "_")].run(args)  # module specular_table: specular-table
+        return _command_module(args.command).run(args)
     except KeyboardInterrupt:
         print("skinps: interrupted; nothing was written", file=sys.stderr)
         return 130
