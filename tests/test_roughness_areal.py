@@ -131,13 +131,9 @@ def test_mask_equals_crop_and_nan_is_excluded():
     for name in ("Sa", "Sq", "Ssk", "Sku", "Sp", "Sv", "Sz", "Sk", "Spk", "Svk", "Smr1", "Smr2", "Vmp", "Vmc",
                  "Vvc", "Vvv"):
         assert a[name] == pytest.approx(b[name], rel=1e-9), name
-    # slopes: central differences on the ROI pixels whose both neighbours are inside the ROI (by hand)
-    zz = z[39:161, 29:211]
-    gx = (zz[1:-1, 2:] - zz[1:-1, :-2]) / (2 * DX)
-    gy = (zz[2:, 1:-1] - zz[:-2, 1:-1]) / (2 * DX)
-    g2 = (gx ** 2 + gy ** 2)[1:-1, 1:-1]
-    assert a["Sdq"] == pytest.approx(np.sqrt(g2.mean()), rel=1e-9)
-    assert a["Sdr"] == pytest.approx(100 * np.mean(np.sqrt(1 + g2) - 1), rel=1e-9)
+    # slopes: the ROI edge is treated as the array border of the crop (lower-order stencils, no outside pixel)
+    assert a["Sdq"] == pytest.approx(b["Sdq"], rel=1e-9) and a["Sdr"] == pytest.approx(b["Sdr"], rel=1e-9)
+    assert abs(a["Sdq"] - areal_parameters(garbage, pixel_size_mm=DX, families=["hybrid"])["Sdq"]) > 0.1
     with_nan = np.where(mask, z, np.nan)
     c = areal_parameters(with_nan, pixel_size_mm=DX)
     d = areal_parameters(garbage, pixel_size_mm=DX, mask=mask)
@@ -196,3 +192,103 @@ def test_all_nan_and_constant_surface_errors():
         areal_parameters(np.zeros((8, 8)), pixel_size_mm=DX, families=["spatial"])
     with pytest.raises(RoughnessError, match="mr_percent must be in"):
         Smc(np.zeros((4, 4)), 120)
+
+
+# --- slopes on sinusoids down to 8 pixels per period: truths in closed form / by quadrature of the analytic gradient
+def _sdr_quadrature(grad, lx, ly):
+    """100 x mean over one period cell of sqrt(1 + |grad z|^2) - 1, by adaptive quadrature (not the code)."""
+    area, _ = integrate.dblquad(lambda yy, xx: np.sqrt(1 + sum(g ** 2 for g in grad(xx, yy))) - 1, 0, lx, 0, ly,
+                                epsabs=1e-12, epsrel=1e-10)
+    return 100 * area / (lx * ly)
+
+
+@pytest.mark.parametrize("period_px", [8, 12, 16, 32])
+@pytest.mark.parametrize("kind", ["x", "y", "sum", "product"])
+def test_sdq_sdr_of_sinusoids_within_1_and_2_percent(period_px, kind):
+    n = 192  # whole periods of every wavelength below
+    x, y = grid(n, n)
+    lx, ly = period_px * DX, 2 * period_px * DX
+    kx, ky = 2 * np.pi / lx, 2 * np.pi / ly
+    a = 0.8 / kx  # peak slope 0.8 along x (skin slopes reach this)
+    if kind == "x":
+        z, grad, sdq2 = a * np.sin(kx * x + 0.3), lambda u, v: (a * kx * np.cos(kx * u),), (a * kx) ** 2 / 2
+    elif kind == "y":
+        z, grad, sdq2 = a * np.sin(kx * y + 0.3), lambda u, v: (a * kx * np.cos(kx * v),), (a * kx) ** 2 / 2
+    elif kind == "sum":
+        z = a * np.sin(kx * x) + a * np.cos(ky * y)
+        grad = lambda u, v: (a * kx * np.cos(kx * u), -a * ky * np.sin(ky * v))  # noqa: E731
+        sdq2 = (a * kx) ** 2 / 2 + (a * ky) ** 2 / 2
+    else:
+        z = a * np.sin(kx * x) * np.sin(ky * y)
+        grad = lambda u, v: (a * kx * np.cos(kx * u) * np.sin(ky * v),  # noqa: E731
+                             a * ky * np.sin(kx * u) * np.cos(ky * v))
+        sdq2 = a ** 2 * (kx ** 2 + ky ** 2) / 4
+    r = areal_parameters(z, pixel_size_mm=DX, families=["hybrid"])
+    assert r["Sdq"] == pytest.approx(np.sqrt(sdq2), rel=0.01)
+    assert r["Sdr"] == pytest.approx(_sdr_quadrature(grad, lx, ly), rel=0.02)
+
+
+# --- surfaces without relief are refused, tiny real relief is measured
+@pytest.mark.parametrize("z", [np.zeros((64, 64)), np.full((64, 64), 7.3), np.full((64, 64), -1e-7)])
+def test_constant_map_is_refused(z):
+    with pytest.raises(RoughnessError, match="no relief.*constant"):
+        areal_parameters(z, pixel_size_mm=DX)
+
+
+def _plane(n, base_mm):
+    x, y = grid(n, n)
+    return x, y, base_mm + 0.3 * x - 0.2 * y
+
+
+@pytest.mark.parametrize("form", ["plane", "polynomial"])
+def test_constant_or_plane_flattened_by_form_removal_is_refused_naming_the_roi(form):
+    from napari_skinps.roughness.measurement import MeasurementSettings, measure
+    from napari_skinps.roughness.settings import MeasurementError
+
+    settings = MeasurementSettings(form=form, segmentation="none", fractal_methods=())
+    for z in (np.full((96, 96), 1.25), _plane(96, 10.0)[2]):
+        with pytest.raises(MeasurementError, match="ROI 'map': height_mm has no relief"):
+            measure(z, pixel_size_mm=0.065, settings=settings)
+
+
+def test_one_nanometre_sinusoid_on_a_10_mm_plane_is_measured():
+    from napari_skinps.roughness.measurement import MeasurementSettings, measure
+
+    x, _, plane = _plane(256, 10.0)
+    a = 1e-6  # 1 nm in mm
+    z = plane + a * np.cos(2 * np.pi * x / (32 * DX))  # cos over whole periods: orthogonal to the plane
+    rep = measure(z, pixel_size_mm=DX, settings=MeasurementSettings(form="plane", segmentation="none",
+                                                                     fractal_methods=()))
+    assert rep.rois[0].values["Sq"] == pytest.approx(a / np.sqrt(2), rel=1e-3)
+    assert areal_parameters(a * np.cos(2 * np.pi * x / 0.32), pixel_size_mm=DX)["Sq"] == pytest.approx(
+        a / np.sqrt(2), rel=1e-6)
+
+
+# --- ISO 13565-2 construction on a pure sinusoid (closed form of its material ratio curve)
+def _sinusoid_rk_truth(amp, width=0.4):
+    """For z = A sin, the material ratio curve is c(m) = A cos(pi m), m in [0, 1]: steepest at 50 %, so the
+    least-gradient 40 % secants are 0-40 % and 60-100 % (a tie; ISO 13565-2 takes the first). Least-squares line
+    over m in [0, L] in closed form; returns Sk, Smr1, Smr2 (%), Svk (Spk = 0: the line starts above A)."""
+    L = width
+    mean_c = amp * np.sin(np.pi * L) / (np.pi * L)
+    mean_mc = amp / L * (L * np.sin(np.pi * L) / np.pi + (np.cos(np.pi * L) - 1) / np.pi ** 2)
+    slope = (mean_mc - L / 2 * mean_c) / (L ** 2 / 12)
+    upper = mean_c - slope * L / 2
+    lower = upper + slope
+    assert upper > amp  # -> Smr1 = 0, Spk = 0
+    m2 = np.arccos(lower / amp) / np.pi
+    a2 = (1 - m2) * lower + amp * np.sin(np.pi * m2) / np.pi  # integral of (lower - c) over [m2, 1]
+    return {"Sk": -slope, "Smr1": 0.0, "Smr2": 100 * m2, "Svk": 2 * a2 / (1 - m2), "Spk": 0.0}
+
+
+@pytest.mark.parametrize("sign", [1, -1])
+def test_rk_construction_on_a_pure_sinusoid_closed_form_and_tie_rule(sign):
+    amp, p = 0.01, 512  # whole periods, phase 0: z and -z have the same heights (an exact tie of the secants)
+    x = np.arange(4096)[None, :] * np.ones((4, 1))
+    z = sign * amp * np.sin(2 * np.pi * x / p)
+    r = areal_parameters(z, pixel_size_mm=DX, families=["functional"])
+    t = _sinusoid_rk_truth(amp)
+    assert r["Sk"] == pytest.approx(t["Sk"], rel=1e-3)
+    assert r["Svk"] == pytest.approx(t["Svk"], rel=0.01)
+    assert r["Smr1"] == t["Smr1"] and r["Spk"] == t["Spk"]  # the first window of the tie: 0-40 %
+    assert r["Smr2"] == pytest.approx(t["Smr2"], abs=0.4)  # heights repeat: the empirical curve steps by 2/p

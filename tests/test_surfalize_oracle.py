@@ -103,6 +103,23 @@ def test_functional_tolerances_are_tight_enough_to_see_the_secant_line():
     assert abs(smr1_secant - _sf(_both(z)[1], "Smr1")) > 0.5
 
 
+def test_rk_of_a_pure_sinusoid_matches_surfalize_and_keeps_the_first_of_tied_windows():
+    # The material ratio curve A cos(π mr) is steepest at 50 %: the least-gradient 40 % windows 0-40 % and
+    # 60-100 % tie. surfalize compares the secants exactly, so for -z rounding may send it to the mirrored window
+    # (Spk and Svk swap); ours treats rounding-level differences as a tie and takes the first (ISO 13565-2).
+    x = np.arange(2048)[None, :] * np.ones((64, 1))
+    z = 0.01 * np.sin(2 * np.pi * x / 256)
+    ours, sf = _both(z)
+    # Smr1: the line starts above the maximum (closed form 0); surfalize reads its 10 000-sample curve -> 0.3003
+    tol = {**FUNCTIONAL_TOL, "Smr1": (0, 0.31)}
+    for name, (rel, abs_) in tol.items():
+        assert ours[name] * _scale(ours.units[name]) == pytest.approx(_sf(sf, name), rel=rel, abs=abs_), name
+    assert ours["Smr1"] == 0.0 and ours["Spk"] == 0.0
+    flipped = areal_parameters(-z, pixel_size_mm=DX)
+    for name in FUNCTIONAL_TOL:
+        assert flipped[name] == pytest.approx(ours[name], rel=1e-9, abs=1e-15), name
+
+
 @pytest.mark.parametrize("surface", ["noise_iso_s0", "noise_iso_s1", "noise_aniso_s2", "skewed_s5"])
 def test_sal_str_match_where_the_acf_decays_in_every_direction(surface):
     ours, sf = _both(SURFACES[surface]())
@@ -121,20 +138,20 @@ def test_str_of_a_groove_texture_is_an_upper_bound_where_surfalize_gives_nan():
     assert ours["Sal"] * UM == pytest.approx(_sf(sf, "Sal"), rel=0.01)  # the fastest decay is defined in both
 
 
-@pytest.mark.parametrize("period_px", [6, 10, 20])
+@pytest.mark.parametrize("period_px", [8, 10, 20])
 @pytest.mark.parametrize("axis", [0, 1])
 def test_sdq_differs_by_the_difference_scheme(period_px, axis):
-    # Ours: central differences (np.gradient); surfalize: forward differences. For z = A sin(2π x / λ) the
-    # central difference scales the slope by sin(2πk)/(2πk), the forward one by sin(πk)/(πk) (k = Δx/λ), so
-    # Sdq_ours / Sdq_surfalize = cos(πk).
+    # Ours: 7-point (6th-order) central differences; surfalize: forward differences. For z = A sin(2π x / λ)
+    # the forward difference scales the slope by sin(πk)/(πk) (k = Δx/λ: -2.6 % at 8 px per period); ours is
+    # within 1 % of the continuous Sdq = A ω / √2 down to 8 px per period (array borders included).
     n = 240
     idx = np.indices((n, n))[axis]
     z = 0.005 * np.sin(2 * np.pi * idx / period_px)
     ours, sf = _both(z)
     k = 1.0 / period_px
-    assert ours["Sdq"] / _sf(sf, "Sdq") == pytest.approx(np.cos(np.pi * k), rel=0.01)
     exact = 2 * np.pi * 0.005 / (period_px * DX) / np.sqrt(2)  # continuous Sdq = A ω / √2
-    assert ours["Sdq"] == pytest.approx(exact * np.sin(2 * np.pi * k) / (2 * np.pi * k), rel=0.01)
+    assert ours["Sdq"] == pytest.approx(exact, rel=0.01)
+    assert _sf(sf, "Sdq") == pytest.approx(exact * np.sin(np.pi * k) / (np.pi * k), rel=0.01)
 
 
 @pytest.mark.parametrize("surface", ["noise_iso_s1", "sines_s3"])

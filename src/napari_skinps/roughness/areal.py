@@ -13,7 +13,7 @@ Families (computed once each, one pass):
 
 ===========  =====================================================================================
 height       Sa, Sq, Ssk, Sku, Sp, Sv, Sz (mm, Ssk/Sku dimensionless)
-hybrid       Sdq (dimensionless), Sdr (%)
+hybrid       Sdq (dimensionless), Sdr (%) -- 7-point (6th-order central) slopes
 spatial      Sal (mm), Str (1) -- autocorrelation, threshold s = 0.2; Std (deg) -- angular spectrum
 functional   Sk, Spk, Svk (mm), Smr1, Smr2 (%) -- ISO 13565-2 construction on the areal material ratio
              curve; Vmp, Vmc, Vvc, Vvv (mm³/mm²) at p = 10 %, q = 80 %
@@ -22,15 +22,33 @@ functional   Sk, Spk, Svk (mm), Smr1, Smr2 (%) -- ISO 13565-2 construction on th
 Conventions. ``height_mm`` is the S-L (or S-F) surface, e.g. :func:`napari_skinps.roughness.filters.areal_filter` output;
 by default (``reference="mean"``) its mean over the valid pixels is removed (the reference plane of
 ISO 25178-2 for a levelled surface); ``reference="none"`` keeps the heights. Invalid pixels (NaN or outside
-``mask``) are excluded everywhere: height/functional statistics use only valid pixels; slopes use central
-differences whose both neighbours are valid (one-sided at the array border); the ACF is the masked normalised
-autocorrelation ``IFFT|FFT(w z)|² / IFFT|FFT(w)|²`` (zero padded, so it is not circular); the angular spectrum
-zero-fills invalid pixels after a Hann window. Angles are degrees counter-clockwise from +x (x right, y up).
+``mask``) are excluded everywhere: height/functional statistics use only valid pixels; slopes use the 7-point
+(6th-order central) difference of the profile Rdq along x and y where the 3 neighbours on each side are valid,
+else the 5-point (4th-order), else the 3-point central, else the one-sided difference (array border and mask
+edges), so every valid pixel with a valid neighbour along x and along y has a slope; the ACF is the masked
+normalised autocorrelation ``IFFT|FFT(w z)|² / IFFT|FFT(w)|²`` (zero padded, so it is not circular); the angular
+spectrum zero-fills invalid pixels after a Hann window. Angles are degrees counter-clockwise from +x (x right, y up).
 
 Std is reported as the *lay* (texture) direction in [0, 180): the direction of the maximum of the angular power
 spectrum (refined by the power-weighted principal axis of the frequencies within ±10° of it) plus 90° (the
 spectrum of grooves peaks perpendicular to them). ``settings["Std_spectrum_peak_deg"]`` holds the raw spectral
 peak direction of ISO 25178-2's definition.
+
+Sdq is the root mean square gradient and Sdr the developed interfacial area ratio of ISO 25178-2:2012,
+``100 · mean(sqrt(1 + |∇z|²) - 1)`` over those pixels (the midpoint rule of the standard's integral over the
+same valid area as the height parameters, with the same gradient as Sdq). On a sinusoid the 7-point slope is
+low by ``1 - (45 sin w - 9 sin 2w + sin 3w) / (30 w)`` (``w = 2π Δx / λ``): 0.15 % at 8 pixels per period.
+
+A surface without relief is refused (:class:`RoughnessError`): Sq ≤ 1e-9 × (``height_scale_mm`` + pixel
+size), where ``height_scale_mm`` is the largest |height| before form removal (default: of ``height_mm``).
+Rounding in a plane / polynomial fit of heights of magnitude M leaves ~1e-16..1e-13 M; 1e-9 is well above that
+and far below any measurable relief, so a constant map (or a plane the F-operator flattened) is never reported
+as numbers.
+
+Sk family: the material ratio curve is sampled at 0.01 % steps and the 40 % secant of least gradient is found
+among those 6001 positions; ties (gradients equal to 1e-9 of the height range, i.e. rounding) go to the first
+(lowest material ratio), as ISO 13565-2 says. For a sinusoid the curve ``A cos(π mr)`` is steepest at 50 %,
+so the least-gradient windows are 0-40 % and 60-100 % (a tie): the first one is used (Spk = 0, Smr1 = 0).
 
 Str: the ratio of the shortest to the longest decay length of the ACF to s. Directions that do not decay within
 the largest reliable lag (half the shorter side of the ROI's bounding box) use that lag, so Str is then an upper
@@ -50,6 +68,7 @@ from __future__ import annotations
 import numpy as np
 from scipy import fft, ndimage
 
+from .profile import _slope7
 from .result import RoughnessError, RoughnessResult, positive, valid_data
 
 __all__ = ["AREAL_FAMILIES", "AREAL_PARAMETERS", "Smc", "Smr", "Vm", "Vv", "angular_spectrum",
@@ -76,7 +95,9 @@ def _smc(h_sorted: np.ndarray, mr: np.ndarray | float) -> np.ndarray:
     mr = np.asarray(mr, dtype=np.float64)
     if np.any((mr < 0) | (mr > 100)):
         raise RoughnessError(f"mr_percent must be in [0, 100], got {mr!r}")
-    return np.quantile(h_sorted, 1.0 - mr / 100.0)
+    # np.quantile's default (linear) rule, on the already sorted heights (no re-partition per quantile)
+    n = h_sorted.size
+    return np.interp((1.0 - mr / 100.0) * (n - 1), np.arange(n), h_sorted)
 
 
 def _sorted_heights(height_mm, mask, reference) -> np.ndarray:
@@ -275,11 +296,24 @@ def _family_height(z, valid, dx, opts):
             "Sz": sp + sv}, {}
 
 
+def _slope(z: np.ndarray, dx: float) -> np.ndarray:
+    """Slope along the last axis: 7-point where its stencil is valid (z NaN = invalid), else 5-point, else
+    3-point central, else one-sided; NaN where no neighbour along the axis is valid."""
+    d = _slope7(z, dx) if z.shape[-1] >= 7 else np.full(z.shape, np.nan)
+    d5 = np.full(z.shape, np.nan)
+    d5[..., 2:-2] = (z[..., :-4] - 8 * z[..., 1:-3] + 8 * z[..., 3:-1] - z[..., 4:]) / (12.0 * dx)
+    d3, fwd, bwd = (np.full(z.shape, np.nan) for _ in range(3))
+    d3[..., 1:-1] = (z[..., 2:] - z[..., :-2]) / (2.0 * dx)
+    fwd[..., :-1] = bwd[..., 1:] = np.diff(z, axis=-1) / dx
+    for lower in (d5, d3, fwd, bwd):  # fall back only where the higher order is undefined (NaN)
+        d = np.where(np.isnan(d), lower, d)
+    return d
+
+
 def _family_hybrid(z, valid, dx, opts):
     if min(z.shape) < 2:
         raise RoughnessError(f"height_mm must be at least 2 x 2 for slopes, got {z.shape}")
-    gy, gx = np.gradient(z, dx)  # NaN neighbours propagate -> excluded below
-    g2 = gx ** 2 + gy ** 2
+    g2 = _slope(z, dx) ** 2 + _slope(z.T, dx).T ** 2
     ok = valid & np.isfinite(g2)
     if not ok.any():
         raise RoughnessError("no pixel with valid neighbours for the slopes (Sdq, Sdr); the mask is too thin")
@@ -322,11 +356,12 @@ def _family_spatial(z, valid, dx, opts):
 def _family_functional(z, valid, dx, opts):
     hs = np.sort(z[valid])
     p, q = opts["p_percent"], opts["q_percent"]
-    mr = np.linspace(0.0, 100.0, 1001)
+    mr = np.linspace(0.0, 100.0, 10001)
     c = _smc(hs, mr)
-    win = 400  # 40 % of the material ratio at 0.1 % steps (ISO 13565-2)
-    slopes = (c[win:] - c[:-win]) / 40.0
-    j = int(np.argmin(np.abs(slopes)))
+    win = 4000  # 40 % of the material ratio at 0.01 % steps (ISO 13565-2)
+    drop = c[:-win] - c[win:]  # >= 0: the curve decreases
+    # least gradient; drops equal to rounding (1e-9 of the height range) are ties -> the first (ISO 13565-2)
+    j = int(np.flatnonzero(drop <= drop.min() + 1e-9 * (c[0] - c[-1]))[0])
     # the least-gradient secant only locates the central region; the equivalent straight line is the
     # least-squares line of the curve over that region (ISO 25178-2:2012 Annex B / ISO 13565-2 §4.3)
     slope, upper = np.polyfit(mr[j:j + win + 1], c[j:j + win + 1], 1)
@@ -362,9 +397,21 @@ AREAL_FAMILIES = {
 }
 
 
+def _check_relief(z, valid, dx, scale_mm):
+    """Refuse a surface whose Sq is rounding error relative to its heights (see the module docstring)."""
+    v = z[valid]
+    sq = float(np.sqrt(np.mean((v - v.mean()) ** 2)))
+    limit = 1e-9 * (scale_mm + dx)
+    if not sq > limit:
+        raise RoughnessError(f"height_mm has no relief: Sq = {sq:.3g} mm <= 1e-9 x (max |height| {scale_mm:.3g} mm "
+                             f"+ pixel {dx:g} mm) = {limit:.3g} mm; the surface is constant (or a plane / "
+                             f"polynomial that form removal flattened) and its texture parameters are undefined")
+
+
 def areal_parameters(height_mm, *, pixel_size_mm: float, mask=None, families=None, reference: str = "mean",
                      acf_threshold: float = 0.2, p_percent: float = 10.0, q_percent: float = 80.0,
-                     Smr_c_mm: float | None = None, Smc_mr_percent: float | None = None) -> RoughnessResult:
+                     Smr_c_mm: float | None = None, Smc_mr_percent: float | None = None,
+                     height_scale_mm: float | None = None) -> RoughnessResult:
     """ISO 25178-2 areal parameters of a scale-limited surface.
 
     Parameters
@@ -387,6 +434,9 @@ def areal_parameters(height_mm, *, pixel_size_mm: float, mask=None, families=Non
         Material ratios for the volume parameters (ISO defaults p = 10 %, q = 80 %).
     Smr_c_mm, Smc_mr_percent : float, optional
         If given, also report ``Smr`` at height ``c`` (mm) and ``Smc`` at material ratio ``mr`` (%).
+    height_scale_mm : float, optional
+        Largest |height| (mm) of the map before form removal / filtering, for the no-relief check; default the
+        largest |height_mm| over the valid pixels. Pass it when ``height_mm`` is already levelled.
 
     Returns
     -------
@@ -398,7 +448,7 @@ def areal_parameters(height_mm, *, pixel_size_mm: float, mask=None, families=Non
     ------
     RoughnessError
         Unknown family (lists the valid ones), bad arguments, mask shape mismatch, empty or all-invalid ROI,
-        constant surface (ACF undefined).
+        surface without relief (constant within rounding, see the module docstring).
 
     Notes
     -----
@@ -414,6 +464,11 @@ def areal_parameters(height_mm, *, pixel_size_mm: float, mask=None, families=Non
     if not 0 <= p_percent < q_percent <= 100:
         raise RoughnessError(f"need 0 <= p_percent < q_percent <= 100, got {p_percent!r}, {q_percent!r}")
     z, valid = _heights(height_mm, mask, reference)
+    if height_scale_mm is None:
+        height_scale_mm = float(np.max(np.abs(np.asarray(height_mm, dtype=np.float64)[valid])))
+    elif not (np.isfinite(height_scale_mm) and height_scale_mm >= 0):
+        raise RoughnessError(f"height_scale_mm must be a finite number >= 0, got {height_scale_mm!r}")
+    _check_relief(z, valid, dx, float(height_scale_mm))
     opts = {"acf_threshold": float(acf_threshold), "p_percent": float(p_percent), "q_percent": float(q_percent),
             "Smr_c_mm": Smr_c_mm, "Smc_mr_percent": Smc_mr_percent}
     values, settings = {}, {"pixel_size_mm": dx, "reference": reference, "families": fams,

@@ -257,8 +257,13 @@ def _areal_numbers(z, roi_ok, box, dx, settings, name):
     sl = _scale_limited(z[box], sub_ok, dx, settings)
     ok = sub_ok & np.isfinite(sl)
     # the ACF / spectra are large FFTs: let scipy.fft use every core for this call only (scoped context)
+    # the no-relief check compares Sq with the heights before form removal (which flattens a plane to ~1e-16)
+    scale = float(np.max(np.abs(z[box][sub_ok])))
     with fft.set_workers(os.cpu_count() or 1):
-        ar = areal_parameters(sl, pixel_size_mm=dx, mask=ok, families=settings.families)
+        try:
+            ar = areal_parameters(sl, pixel_size_mm=dx, mask=ok, families=settings.families, height_scale_mm=scale)
+        except RoughnessError as exc:
+            raise MeasurementError(f"ROI {name!r}: {exc}") from exc
     values, groups = {}, {}
     for fam in settings.families or AREAL_FAMILIES:
         for k in AREAL_FAMILIES[fam][1]:
