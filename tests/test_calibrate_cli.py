@@ -105,7 +105,7 @@ def test_apply_and_attach(files, tmp_path, capsys):
     for step in ("attach", "apply"):
         assert main(["calibrate", step, str(files["acq"]), "-c", str(cal), "-o", str(files["acq"]),
                      "--overwrite"]) == 1
-        assert "is the input acquisition" in capsys.readouterr().err
+        assert "an output would replace the input" in capsys.readouterr().err
     assert files["acq"].read_bytes() == raw
     # a calibration made for another number of lights cannot be attached (it would fail only at reconstruction)
     foreign = write_calibration(Calibration(light_dirs=np.tile([[0.0, 0.0, 1.0]], (12, 1))), tmp_path / "uw.json")

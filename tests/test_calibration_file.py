@@ -214,7 +214,7 @@ def test_calibrated_reconstruction_records_the_calibration_in_report_json(tmp_pa
     rec = reconstruct(ensure_calibrated(named), channels="green", integrator="dct")  # what pipeline should do
     out = write_reconstruction(rec, tmp_path / "out")
     report = json.loads((out / "report.json").read_text())
-    applied = report["input"]["metadata"]["extra"]["calibration_applied"]
+    applied = report["calibration"]  # the applied record, its path reduced to the file name (io.privacy)
     assert applied["id"] == calibration_id(path) and applied["steps"][-1] == "pixel_size"
     assert report["input"]["pixel_size_mm"] == pytest.approx(0.1) and report["height_unit"] == "mm"
 

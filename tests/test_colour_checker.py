@@ -200,6 +200,41 @@ def test_detector_finds_the_chart(reference, case, tol_px):
         assert np.abs(rough - corners).max() > 10  # why the refinement exists
 
 
+#: Clean 640 × 480 charts under a moderate perspective (corners moved by ~6 % of the chart height) that
+#: colour-checker-detection's own aspect-ratio filter (1.35–1.65) rejected: "no ColorChecker found".
+OBLIQUE = [np.array(c) for c in ([[224.7, 107.5], [215.5, 443.8], [417.5, 438.7], [444.1, 63.4]],
+                                 [[124.7, 268.4], [132.7, 533.1], [336.3, 540.3], [321.1, 272.8]],
+                                 [[208.3, 274.3], [220.7, 571.5], [401.4, 594.3], [383.0, 291.8]])]
+
+
+@pytest.mark.parametrize("corners", OBLIQUE, ids=["a", "b", "c"])
+def test_detector_finds_charts_under_moderate_perspective(reference, corners):
+    img = cc.render_chart((480, 640), corners)
+    found = cc.detect_chart(img)
+    assert np.abs(found - corners).max() < 2.5, found - corners  # measured 0.3-1.5 px (hull + refinement)
+    assert cor.delta_e_2000(cc.patch_statistics(img, found).values, reference).max() < 0.1
+
+
+#: Oblique 640 × 480 charts (corners moved by ~8 % of the chart height) on which the widened aspect range made
+#: the detector place the grid one cell or more off (corner errors 35-129 px): they must be refused, not used.
+MISPLACED = [np.array(c) for c in ([[70.1, 301.0], [122.0, 541.7], [297.5, 550.5], [278.3, 289.1]],
+                                   [[185.3, 145.8], [140.5, 422.7], [374.3, 470.3], [404.5, 127.7]],
+                                   [[143.5, 115.7], [126.1, 425.4], [305.2, 416.3], [330.8, 78.2]],
+                                   [[187.8, 170.2], [162.3, 476.5], [375.2, 463.2], [347.7, 142.6]],
+                                   [[118.8, 260.9], [141.6, 574.5], [318.4, 542.2], [363.0, 247.6]])]
+
+
+@pytest.mark.parametrize("corners", MISPLACED, ids=list("abcde"))
+def test_detector_refuses_a_misplaced_grid(corners):
+    img = cc.render_chart((480, 640), corners)
+    try:
+        found = cc.detect_chart(img)
+    except ChartError as exc:
+        assert "click its four corners" in str(exc)
+    else:  # a placement it keeps must be the right one
+        assert np.abs(found - corners).max() < 6, found - corners
+
+
 def test_detector_reports_no_chart():
     rng = np.random.default_rng(0)
     with pytest.raises(ChartError, match="no ColorChecker found .* click its four corners"):

@@ -41,15 +41,30 @@ def test_gradient_spread_end_to_end(recon, tmp_path):
     assert np.nanstd(off) < 2e-6
     m = cv2.imread(str(out / "wrinkle_mask.png"), cv2.IMREAD_GRAYSCALE) == 0
     assert abs(float(np.nanmedian(d[m]))) < 1e-7
-    # better than red and green against the renderer's truth (measured 0.39 × red, 0.67 × green at this size and
-    # seed; 0.67 × red, 0.96 × green with the uniform subsurface fraction used until 2026-12-15)
-    assert _rms(h, surf.height_mm) < 0.6 * _rms(rec["red"].height, surf.height_mm)
-    assert _rms(h, surf.height_mm) < 0.85 * _rms(rec["green"].height, surf.height_mm)
+    # better than red against the renderer's truth, not than green (measured 0.75 × red, 1.17 × green at this
+    # size and seed with the subsurface default derived from Jensen et al. 2001; 0.39 × red, 0.67 × green with the
+    # per-channel fractions used until 2026-12-20): it moves red toward green, the least biased is blue
+    assert _rms(h, surf.height_mm) < 0.8 * _rms(rec["red"].height, surf.height_mm)
     record = json.loads((out / "correction.json").read_text())
     assert record["method"] == "gradient_spread" and record["gradient_spread"]["path"] == "quadratic"
     assert record["integrator"] == "dct" and (out / "t.tif").is_file()
     assert sorted(p.name for p in out.iterdir()) == ["correction.json", "difference.tif", "height_corrected.tif",
                                                        "t.tif", "wrinkle_mask.png"]
+
+
+def test_default_method_is_auto_and_writes_the_corrected_height(recon, tmp_path):
+    src, rec, surf = recon
+    out = tmp_path / "auto"
+    assert cli.main(["correct", str(src), "-o", str(out)]) == 0
+    h, ps, unit = read_height_tiff(out / "height_corrected.tif")
+    assert ps == pytest.approx(PS) and unit == "mm" and h.shape == (160, 160)
+    record = json.loads((out / "correction.json").read_text())
+    assert record["method"] == "auto" and record["auto"]["reason"]
+    # never predicted worse than the least biased channel: our renderer's channels spread 22 %, more than
+    # interreflection or a white specular term give on the bench and less than its subsurface blur, so no model
+    # is trusted and auto keeps blue, here the best channel
+    assert record["auto"]["chosen"] == "blue" and "no model is trusted" in record["auto"]["reason"]
+    assert _rms(h, surf.height_mm) <= 1.001 * _rms(rec["blue"].height, surf.height_mm)
 
 
 def test_segmentation_with_user_labels(recon, tmp_path):

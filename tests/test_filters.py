@@ -172,3 +172,17 @@ def test_all_invalid_and_form_errors():
         remove_form(np.zeros((4, 4)), method="cubic")
     with pytest.raises(FilterError, match="needs at least 3 valid samples"):
         remove_form(np.zeros((4, 4)), mask=np.eye(4, dtype=bool) & (np.arange(4) < 2))
+
+
+@pytest.mark.parametrize("shape, axis", [((300, 200), 0), ((300, 200), 1), ((120,), 0)])
+def test_long_kernels_by_fft_equal_the_direct_sum(shape, axis):
+    """Kernels beyond FFT_TAPS go through an FFT product: the same numbers as scipy's direct correlation."""
+    from scipy import ndimage
+
+    from napari_skinps.roughness.filters import FFT_TAPS, correlate_along, gaussian_weights
+
+    x = np.random.default_rng(3).standard_normal(shape)
+    k = gaussian_weights(8.0, 0.065)  # 249 taps, longer than the 120-sample profile too
+    assert k.size > FFT_TAPS
+    np.testing.assert_allclose(correlate_along(x, k, axis, "constant"),
+                               ndimage.correlate1d(x, k, axis=axis, mode="constant", cval=0.0), atol=1e-13)

@@ -4,7 +4,8 @@ checkerboard: D = 3), and fBm synthesised with a known spectral exponent β, who
 import numpy as np
 import pytest
 
-from napari_skinps.roughness.fractal import FRACTAL_METHODS, FractalResult, fractal_dimension
+from napari_skinps.roughness.fractal import (FRACTAL_METHODS, MIN_RELIEF_RATIO, FractalResult,
+                                             fractal_dimension)
 from napari_skinps.roughness.result import RoughnessError
 
 DX = 0.01  # mm
@@ -39,12 +40,12 @@ BETAS = (3.6, 3.0, 2.4)
 @pytest.mark.parametrize("seed", [0, 1, 2])
 def test_power_spectrum_recovers_D_from_the_spectral_exponent(beta, seed):
     # Estimator statistics on 512² (seeds 0-99 at β = 3, 0-39 at each β): estimate - D has mean +0.005 and
-    # SD 0.013 (range -0.026..+0.035), the same at every β (the error is the seed's, not β's); ±0.06 = |mean| +
-    # 4 SD, so a correct estimator fails a seed with probability ~1e-4.
+    # SD 0.013 (range -0.026..+0.035), the same at every β (the error is the seed's, not β's); ±0.05 (issue 14's
+    # accuracy) = |mean| + 3.5 SD, so a correct estimator fails a seed with probability ~5e-4.
     D = dimension_from_exponent(beta)
     r = fractal_dimension(fbm_surface(512, beta, seed), pixel_size_mm=DX)
     assert isinstance(r, FractalResult) and r.method == "power_spectrum"
-    assert r.D == pytest.approx(D, abs=0.06)
+    assert r.D == pytest.approx(D, abs=0.05) and r.warning == ""
     assert r.r_squared > 0.95
     assert r.scale_range_mm == pytest.approx((4 * DX, 512 * DX / 4))
     assert len(r.log_x) == len(r.log_y) >= 3
@@ -119,3 +120,36 @@ def test_errors(kw, match):
     with pytest.raises(RoughnessError, match=match):
         fractal_dimension(np.random.default_rng(0).standard_normal((64, 64)), **args)
     assert set(FRACTAL_METHODS) == {"power_spectrum", "cube_counting"}
+
+
+@pytest.mark.parametrize("beta", BETAS)
+def test_at_skin_scale_power_spectrum_holds_D_and_cube_counting_is_flagged_with_the_reason(beta):
+    """Sq 10 µm on 65 µm pixels (skin on this rig): cube counting returns ~2.04 whatever D, so it says why and
+    measure() reports NaN and the reason; the power spectrum still recovers D within ±0.05."""
+    from napari_skinps.roughness.measurement import MeasurementSettings, measure
+
+    D, px = dimension_from_exponent(beta), 0.065
+    z = fbm_surface(512, beta, 0, sq_mm=0.010)
+    cube = fractal_dimension(z, pixel_size_mm=px, method="cube_counting")
+    assert cube.relief_ratio < MIN_RELIEF_RATIO and "count boxes" in cube.warning
+    psd = fractal_dimension(z, pixel_size_mm=px)
+    assert psd.D == pytest.approx(D, abs=0.05) and psd.warning == ""
+    rep = measure(z, pixel_size_mm=px, settings=MeasurementSettings(cutoff_mm=None, form="none",
+                                                                    segmentation="none"))
+    r = rep.roi("map")
+    assert np.isnan(r["D_cube_counting"]) and r["D_power_spectrum"] == pytest.approx(D, abs=0.05)
+    assert any("D_cube_counting not reported" in w and "box sides" in w for w in rep.warnings)
+
+
+def test_cube_counting_with_relief_is_reported():
+    # the same surfaces with heights spanning several box sides per box: no warning (still biased low, above)
+    z = fbm_surface(256, 3.0, 1, sq_mm=0.2)
+    r = fractal_dimension(z, pixel_size_mm=DX, method="cube_counting")
+    assert r.relief_ratio > MIN_RELIEF_RATIO and r.warning == ""
+
+
+def test_a_spectrum_that_is_no_power_law_is_flagged():
+    # one sinusoid: all power at one wavelength, the log-log fit over 4 px .. 1/4 of the side is no line
+    _, x = np.indices((256, 256)) * DX
+    r = fractal_dimension(0.01 * np.sin(2 * np.pi * x / 0.3), pixel_size_mm=DX)
+    assert not 2 <= r.D <= 3 and "no power law" in r.warning

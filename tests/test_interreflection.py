@@ -54,10 +54,12 @@ def test_curl_is_zero_on_gradients_of_a_height_field_and_adjoint_is_exact():
                                                                        rel=1e-5)
 
 
-def test_registry_lists_both_methods_and_unknown_method_lists_them():
-    assert set(CORRECTION_METHODS) == {"segmentation", "gradient_spread"}
+def test_registry_lists_the_methods_and_unknown_method_lists_them():
+    assert set(CORRECTION_METHODS) == {"auto", "segmentation", "gradient_spread", "albedo_extrapolation",
+                                       "diffusion_deconvolution"}
     g = {c: _grad(np.zeros((16, 16))) for c in RGB}
-    with pytest.raises(InterreflectionError, match="gradient_spread, segmentation"):
+    with pytest.raises(InterreflectionError, match="albedo_extrapolation, auto, diffusion_deconvolution, "
+                                                   "gradient_spread, segmentation"):
         correct_interreflection(g, method="magic", pixel_size_mm=PS)
 
 
@@ -189,8 +191,8 @@ def test_gradient_spread_is_the_same_whatever_the_integrator(path):
 # ----------------------------------------------------------------------------------- rendered skin
 @pytest.fixture(scope="module")
 def rendered():
-    """Seeds 1 and 3 at 256² with interreflection, subsurface scattering (per-channel fraction, the default)
-    and specular on, and the wrinkle-depth metric of the evidence script."""
+    """Seeds 1 and 3 at 256² with interreflection, subsurface scattering (the default derived from Jensen et al.
+    2001's Skin1) and specular on, and the wrinkle-depth metric of the evidence script."""
     from napari_skinps.reconstruction.pipeline import reconstruct
     from napari_skinps.validation.wrinkle_depth import compare_wrinkle_depths
 
@@ -213,9 +215,10 @@ def test_rendered_skin_gradient_spread_below_the_best_single_channel(rendered):
         g, mask, ps = gradients_from_reconstruction(rec)
         res = correct_interreflection(g, method="gradient_spread", pixel_size_mm=ps, mask=mask)
         best = min(_rms(rec[c].height, surf.height_mm) for c in RGB)
-        # measured (seeds 1, 3): RMS 0.668 and 0.703 × the best channel; depth error 0.150 and 0.156 × red's
-        assert _rms(res.height_mm, surf.height_mm) < 0.78 * best
-        assert depth_err(res.height_mm) < 0.25 * depth_err(rec["red"].height)
+        # measured (seeds 1, 3): RMS 0.832 and 0.881 × the best channel; depth error 0.826 and 0.825 × red's
+        # (0.67–0.70 and 0.15 with the per-channel fractions red 0.5 / green, blue 0.1 used until 2026-12-20)
+        assert _rms(res.height_mm, surf.height_mm) < 0.92 * best
+        assert depth_err(res.height_mm) < 0.9 * depth_err(rec["red"].height)
         # the methods' assumption holds on this renderer: green and blue steeper than red where it acted
         assert min(res.diagnostics["slope_ratio"][c] for c in ("green", "blue")) > 1.2
 
@@ -226,9 +229,10 @@ def test_rendered_skin_segmentation_below_red_and_mask_growth_improves_depth(ren
         run = lambda gamma: correct_interreflection(g, method="segmentation", pixel_size_mm=ps, mask=mask,  # noqa
                                                     labels=surf.wrinkle_labels, params={"mask_growth": gamma})
         as_written, grown = run(0.0), run(1.0)
-        # measured (seeds 1, 3): depth error γ = 1 is 0.736 and 0.730 × γ = 0; RMS 0.871 and 0.833 × red
-        assert depth_err(grown.height_mm) < 0.8 * depth_err(as_written.height_mm)
-        assert _rms(grown.height_mm, surf.height_mm) < 0.92 * _rms(rec["red"].height, surf.height_mm)
+        # measured (seeds 1, 3): depth error γ = 1 is 0.924 and 0.922 × γ = 0; RMS 0.928 and 0.901 × red
+        # (0.73 and 0.83–0.87 with the subsurface default used until 2026-12-20)
+        assert depth_err(grown.height_mm) < 0.96 * depth_err(as_written.height_mm)
+        assert _rms(grown.height_mm, surf.height_mm) < 0.96 * _rms(rec["red"].height, surf.height_mm)
         assert grown.diagnostics["segmented_mask"].sum() < grown.wrinkle_mask.sum()
 
 

@@ -42,9 +42,10 @@ def test_weight_chosen_on_one_field_helps_on_held_out_fields(fields):
     surf, rec = fields[0]
     g, mask, ps = gradients_from_reconstruction(rec)
     cal = calibrate_weight(g, surf.height_mm, pixel_size_mm=ps, mask=mask)
-    # measured at 256², seed 0: w = 1.0; wrinkle RMS error 12.1 µm (w = ½: 22.4 µm, red alone: 36.7 µm)
+    # measured at 256², seed 0, with the subsurface default derived from Jensen et al. 2001 (issue 13): w = 1.0;
+    # wrinkle RMS error 34.5 µm (w = ½: 39.7 µm, red alone: 45.0 µm); 12.1 / 22.4 / 36.7 µm with the former one
     assert 0.6 <= cal.weight <= 1.0
-    assert cal.rms_at(cal.weight) < 0.7 * cal.rms_at(0.5) < 0.7 * cal.rms_at(0.0)
+    assert cal.rms_at(cal.weight) < 0.92 * cal.rms_at(0.5) < 0.92 * cal.rms_at(0.0)
     assert cal.weights[0] == 0 and cal.weights[-1] == 1 and len(cal.rms_mm) == 21 and cal.n_pixels > 500
     for seed in (1, 3):  # held out, each with its own automatic segmentation
         surf2, rec2 = fields[seed]
@@ -52,9 +53,10 @@ def test_weight_chosen_on_one_field_helps_on_held_out_fields(fields):
         run = lambda w: correct_interreflection(g2, method="segmentation", pixel_size_mm=ps,  # noqa: E731
                                                 mask=mask2, params={"weight": w}).height_mm
         tuned, half = _depth_error_um(run(cal.weight), surf2), _depth_error_um(run(0.5), surf2)
-        # measured: seed 1 4.3 µm (w = ½: 32.1, green 7.1); seed 3 5.9 µm (w = ½: 40.4, green 10.7)
-        assert tuned < 0.3 * half
-        assert tuned < 0.8 * _depth_error_um(rec2["green"].height, surf2)
+        # measured: seed 1 51.8 µm (w = ½: 62.1, green 57.8, blue 43.4); seed 3 64.4 µm (w = ½: 78.7, green 75.3,
+        # blue 55.0): better than green, not than blue — the method moves red toward green/blue, never past them
+        assert tuned < 0.9 * half
+        assert tuned < 0.95 * _depth_error_um(rec2["green"].height, surf2)
 
 
 def test_registered_reference_on_its_own_grid_gives_the_same_weight(fields):
@@ -130,7 +132,7 @@ def test_cli_calibrate_then_reuse_the_weight(fields, tmp_path):
     assert cli.main(["correct", str(other), "--method", "segmentation", "--weight-from", str(out), "-o",
                      str(out2)]) == 0
     rec2 = json.loads((out2 / "correction.json").read_text())
-    assert rec2["segmentation"]["weight"] == w and rec2["weight_from"] == str(out.resolve())
+    assert rec2["segmentation"]["weight"] == w and rec2["weight_from"] == out.name
     assert rec2["diagnostics"]["slope_ratio"]["green"] > 1
     assert record["calibration"]["registration"]["converged"] is True       # the registration is recorded
     # the weight goes with the mask growth it was chosen for: a contradicting --param is refused

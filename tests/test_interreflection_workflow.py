@@ -47,12 +47,13 @@ def test_folder_and_memory_give_the_same_correction_and_it_deepens_red(sample):
 
 def test_settings_refuse_bad_options_before_any_work():
     with pytest.raises(InterreflectionError, match="unknown correction method 'bogus'; valid methods: "
+                                                   "albedo_extrapolation, auto, diffusion_deconvolution, "
                                                    "gradient_spread, segmentation"):
         CorrectionSettings(method="bogus")
     with pytest.raises(InterreflectionError, match="unknown integrator 'poisson'"):
         CorrectionSettings(integrator="poisson")
     with pytest.raises(InterreflectionError, match="closeness must be > 0"):
-        CorrectionSettings(params={"closeness": -1})
+        CorrectionSettings(method="gradient_spread", params={"closeness": -1})
     with pytest.raises(InterreflectionError, match="segmentation"):
         CorrectionSettings(method="gradient_spread", weight_from="x")
     with pytest.raises(InterreflectionError, match="conflicts"):
@@ -79,7 +80,7 @@ def test_calibrated_run_written_and_reused(sample, tmp_path):
     assert cal_run.result.params["segmentation"]["weight"] == cal.weight
     out = write_correction(cal_run, tmp_path / "cal")
     record = _no_nan_tokens((out / "correction.json").read_text())
-    assert record["calibration"]["reference"] == "truth" and record["input"] == str(folder.resolve())
+    assert record["calibration"]["reference"] == "truth" and record["input"] == folder.name
     assert sorted(p.name for p in out.iterdir()) == ["correction.json", "difference.tif", "height_corrected.tif",
                                                        "weight_calibration.csv", "wrinkle_mask.png"]
     # another run takes the weight (and mask growth) from the folder; a calibrated weight needs no note
@@ -107,3 +108,33 @@ def test_no_pixel_size_is_refused(tmp_path):
     object.__setattr__(rec, "pixel_size_mm", None)  # an uncalibrated reconstruction
     with pytest.raises(InterreflectionError, match="no pixel size"):
         run_correction(rec)
+
+
+def test_corrected_height_is_aligned_to_red_outside_the_wrinkles(sample, tmp_path):
+    """Issue 16 item 5: with segmentation the whole corrected profile sat below red's (both zero mean); now it
+    equals red outside the acted pixels, and inside them the method's formula (the min rule) is unchanged."""
+    surf, rec, folder = sample
+    run = run_correction(rec, CorrectionSettings(method="segmentation"), labels=surf.wrinkle_labels)
+    res, red = run.result, run.result.diagnostics["height_red_mm"]
+    calm = ~res.wrinkle_mask
+    assert np.nanmax(np.abs(res.height_mm[calm] - red[calm])) < 1e-6          # red kept, not shifted
+    assert np.nanmax(res.height_mm - red) < 1e-6 and np.nanmin(res.height_mm - red) < -1e-3
+    # before the alignment both heights had zero mean, so the corrected one was off by the mean depth the method
+    # added over the patch (measured −0.60 µm at 128², seed 2); the alignment removed exactly that
+    align = res.params["alignment"]
+    assert align["statistic"] == "median" and "outside" in align["where"] and align["offset_mm"] < -1e-4
+    assert align["offset_mm"] == pytest.approx(float(np.nanmean(res.height_mm - red)), rel=1e-3)
+    record = _no_nan_tokens((write_correction(run, tmp_path / "seg") / "correction.json").read_text())
+    assert record["alignment"]["offset_mm"] == pytest.approx(align["offset_mm"])
+
+
+def test_auto_is_the_default_and_says_what_it_chose(sample, tmp_path):
+    surf, rec, folder = sample
+    assert CorrectionSettings().method == "auto"
+    run = run_correction(folder, CorrectionSettings())
+    record = _no_nan_tokens((write_correction(run, tmp_path / "auto") / "correction.json").read_text())
+    assert record["method"] == "auto" and record["auto"]["chosen"] in (
+        "red", "green", "blue", "albedo_extrapolation", "diffusion_deconvolution")
+    assert record["auto"]["reason"] and record["auto"]["evidence"]["albedos"]["red"] > 0
+    if record["auto"]["chosen"] not in RGB:
+        assert record[record["auto"]["chosen"]]                                # the chosen method's parameters

@@ -6,8 +6,8 @@ import pytest
 
 import napari_skinps.synthetic.light_transport as light_transport
 import napari_skinps.synthetic.rendering as rendering
-from napari_skinps.synthetic.light_transport import (InterreflectionParams, SubsurfaceParams, cast_shadows,
-                                           interreflection_irradiance, subsurface_kernel)
+from napari_skinps.synthetic.light_transport import (DIFFUSION_LENGTH_MM, InterreflectionParams, SubsurfaceParams,
+                                           cast_shadows, interreflection_irradiance, subsurface_kernel)
 from napari_skinps.synthetic.rendering import DEFAULT_ALBEDO, light_ring, render_height_field
 from napari_skinps.synthetic.skin_surface import skin_height_field
 
@@ -189,8 +189,9 @@ def test_subsurface_blurs_red_more_than_blue():
     soft = render_height_field(h, **kw, **{**OFF, "subsurface": sss}).images[0]
     spread = {c: _edge_spread(soft[..., i], sharp[..., i]) for i, c in enumerate(("red", "green", "blue", "white"))}
     assert spread["red"] > spread["green"] > spread["blue"] > 0
-    assert spread["red"] / spread["blue"] == pytest.approx(1.6 / 0.7, rel=0.1)   # ∝ penetration depth
-    assert spread["white"] / spread["blue"] == pytest.approx((1.6 + 0.9 + 0.7) / 3 / 0.7, rel=0.1)
+    L = DIFFUSION_LENGTH_MM                  # the default lengths: 1/σ_tr of Jensen et al. 2001's Skin1
+    assert spread["red"] / spread["blue"] == pytest.approx(L["red"] / L["blue"], rel=0.1)   # ∝ the length
+    assert spread["white"] / spread["blue"] == pytest.approx(np.mean(list(L.values())) / L["blue"], rel=0.1)
     # energy is conserved away from the borders, and fraction 0 is the identity
     np.testing.assert_allclose(soft[:, 120:280].mean(axis=(0, 1)), sharp[:, 120:280].mean(axis=(0, 1)), rtol=2e-3)
     none = render_height_field(h, **kw, **{**OFF, "subsurface": SubsurfaceParams(fraction=0)}).images[0]

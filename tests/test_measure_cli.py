@@ -33,11 +33,16 @@ def sine_tif(tmp_path):
 
 def test_height_tiff_with_mm_roi_gives_the_analytic_values(sine_tif, tmp_path, capsys):
     out = tmp_path / "rep.csv"
-    rc = cli.main(["measure", str(sine_tif), "--roi", "rect:0.1,0.1,1.39,1.59", "--form", "none", "--segment",
-                   "none", "-o", str(out)])
+    rc = cli.main(["measure", "--cutoff", "0", str(sine_tif), "--roi", "rect:0.1,0.1,1.39,1.59", "--form", "none",
+                   "--segment", "none", "-o", str(out)])
     assert rc == 0
     v = _values(out, "0.1,0.1,1.39,1.59")
-    assert v["Sa"] == pytest.approx(2 * A / np.pi, rel=3e-3) and v["Sq"] == pytest.approx(A / np.sqrt(2), rel=3e-3)
+    # the CSV in the units a researcher reads: heights in µm
+    assert v["Sa"] == pytest.approx(1e3 * 2 * A / np.pi, rel=3e-3) and v["Sq"] == pytest.approx(1e3 * A / np.sqrt(2),
+                                                                                               rel=3e-3)
+    units = {r["parameter"]: r["unit"] for r in csv.DictReader(open(out))}
+    assert units["Sa"] == units["Sk"] == "µm" and units["Vvv"] == "µm³/mm²" and units["area"] == "mm²"
+    assert units["Sal"] == "mm"  # a lateral length stays in mm
     assert v["Sku"] == pytest.approx(1.5, rel=3e-3) and v["n_valid"] == 130 * 150
     doc = json.loads((tmp_path / "rep.json").read_text())
     assert doc["source"] == "h.tif" and doc["rois"][0]["vertices_mm"][2] == pytest.approx([1.39, 1.59])
@@ -54,14 +59,14 @@ def test_x3p_input_and_x3p_mesh_outputs(sine_tif, tmp_path):
     assert cli.main(["measure", str(x3p_in), "--segment", "none", "--cutoff", "1.0", "-o", str(out),
                      "--x3p", str(x3p_out), "--mesh", str(ply)]) == 0
     v = _values(out, "map")
-    assert v["Sq"] == pytest.approx(A / np.sqrt(2), rel=0.02)
+    assert v["Sq"] == pytest.approx(1e3 * A / np.sqrt(2), rel=0.02)
     md = json.loads((tmp_path / "r.json").read_text())["metadata"]
     assert md["subject_id"] == "S9" and md["body_site"] == "cheek"
     back, px, back_md = read_x3p(x3p_out)
     assert back_md["subject_id"] == "S9"
     assert px == pytest.approx(DX) and np.allclose(back, h, rtol=1e-6, atol=0)
     assert ply.read_bytes().startswith(b"ply\n") and b"element face 63282" in ply.read_bytes()[:400]
-    assert cli.main(["measure", str(x3p_in), "--segment", "none", "-o", str(tmp_path / "s.csv"),
+    assert cli.main(["measure", "--cutoff", "0", str(x3p_in), "--segment", "none", "-o", str(tmp_path / "s.csv"),
                      "--mesh", str(stl), "--mesh-step", "2"]) == 0
     n_tri = int.from_bytes(stl.read_bytes()[80:84], "little")
     assert n_tri == 2 * (80 - 1) * (100 - 1)  # every 2nd pixel of 160 x 200
@@ -71,22 +76,25 @@ def test_reconstruction_folder_uses_channel_mask_and_metadata(tmp_path):
     acq = sphere_acquisition(shape=(64, 80), pixel_size_mm=0.1)
     out_dir = write_reconstruction(reconstruct(acq, channels=["red", "green"]), tmp_path / "rec")
     out = tmp_path / "m.csv"
-    assert cli.main(["measure", str(out_dir), "--channel", "green", "--form", "none", "--segment", "none",
+    assert cli.main(["measure", "--cutoff", "0", str(out_dir), "--channel", "green", "--form", "none", "--segment", "none",
                      "-o", str(out)]) == 0
     doc = json.loads((tmp_path / "m.json").read_text())
     assert doc["metadata"] == {"subject_id": "TEST-01", "body_site": "sphere"} and "[green]" in doc["source"]
     # the reconstructed sphere's Sq matches the ground-truth height's inside the folder's mask
     gt, saved = acq.ground_truth, read_reconstruction(out_dir)
     ref = measure(gt.height_mm, pixel_size_mm=0.1, mask=saved.masks["green"],
-                  settings=MeasurementSettings(form="none", segmentation="none", fractal_methods=())).rois[0]
+                  settings=MeasurementSettings(cutoff_mm=None, form="none", segmentation="none", fractal_methods=())).rois[0]
     v = _values(out, "map")
     assert v["n_valid"] == saved.masks["green"].sum() > 0.95 * gt.mask.sum()
-    assert v["Sq"] == pytest.approx(ref["Sq"], rel=0.05) and v["Sz"] == pytest.approx(ref["Sz"], rel=0.05)
+    # without --channel: the least biased channel of the folder (green of red, green), as the dock defaults to
+    assert cli.main(["measure", "--cutoff", "0", str(out_dir), "--segment", "none", "-o", str(tmp_path / "d.csv")]) == 0
+    assert "[green]" in json.loads((tmp_path / "d.json").read_text())["source"]
+    assert v["Sq"] == pytest.approx(1e3 * ref["Sq"], rel=0.05) and v["Sz"] == pytest.approx(1e3 * ref["Sz"], rel=0.05)
 
 
 def test_errors_are_one_line_and_nothing_is_written(sine_tif, tmp_path, capsys):
     def err(*argv):
-        assert cli.main(["measure", *map(str, argv)]) == 1
+        assert cli.main(["measure", "--cutoff", "0", *map(str, argv)]) == 1
         msg = capsys.readouterr().err.strip()
         assert msg.startswith("skinps: error:") and "\n" not in msg
         return msg
@@ -105,7 +113,7 @@ def test_errors_are_one_line_and_nothing_is_written(sine_tif, tmp_path, capsys):
     (tmp_path / "b.json").write_text("{}")
     assert "exist(s); pass --overwrite" in err(sine_tif, "--segment", "none", "-o", tmp_path / "b.csv")
     assert not (tmp_path / "b.csv").exists()  # the existing JSON blocks the whole report
-    assert cli.main(["measure", str(sine_tif), "--segment", "none", "--overwrite", "-o", str(tmp_path / "b.csv")]) == 0
+    assert cli.main(["measure", "--cutoff", "0", str(sine_tif), "--segment", "none", "--overwrite", "-o", str(tmp_path / "b.csv")]) == 0
 
 
 def test_a_failing_output_leaves_no_partial_output(sine_tif, tmp_path, monkeypatch, capsys):
@@ -116,7 +124,7 @@ def test_a_failing_output_leaves_no_partial_output(sine_tif, tmp_path, monkeypat
 
     before = files()
     outs = ["-o", tmp_path / "r.csv", "--x3p", tmp_path / "r.x3p"]
-    run = lambda *argv: cli.main(["measure", str(sine_tif), "--segment", "none", *map(str, argv)])  # noqa: E731
+    run = lambda *argv: cli.main(["measure", "--cutoff", "0", str(sine_tif), "--segment", "none", *map(str, argv)])  # noqa: E731
     assert run(*outs, "--mesh", tmp_path / "m.ply", "--mesh-step", "0") == 1
     assert "--mesh-step 0: must be a positive integer" in capsys.readouterr().err
     assert run(*outs, "--mesh", tmp_path / "no" / "m.ply") == 1
@@ -141,7 +149,7 @@ def test_a_failing_output_leaves_no_partial_output(sine_tif, tmp_path, monkeypat
     assert files() == sorted([*before, "r.csv", "r.json", "r.x3p", "m.ply"])
     assert (tmp_path / "m.ply").read_bytes().startswith(b"ply\n") and _values(tmp_path / "r.csv", "map")["Sq"] > 0
     # an output that is the input is refused before anything is computed
-    assert cli.main(["measure", str(tmp_path / "r.x3p"), "--segment", "none", "-o", str(tmp_path / "s.csv"),
+    assert cli.main(["measure", "--cutoff", "0", str(tmp_path / "r.x3p"), "--segment", "none", "-o", str(tmp_path / "s.csv"),
                      "--x3p", str(tmp_path / "r.x3p"), "--overwrite"]) == 1
     assert "an output would replace the input" in capsys.readouterr().err
 
@@ -160,9 +168,9 @@ def test_pixel_size_option_and_segment_choices_follow_the_registry(tmp_path):
     assert set(choices["membership"]) == set(MEMBERSHIP_RULES) and set(choices["form"]) == set(FORM_CHOICES)
     nopx = write_height_tiff(tmp_path / "nopx.tif", np.zeros((32, 32), np.float32) + np.arange(32) * 1e-3,
                              pixel_size_mm=None)
-    assert cli.main(["measure", str(nopx), "--pixel-size-mm", "0.05", "--segment", "none", "--form", "none",
+    assert cli.main(["measure", "--cutoff", "0", str(nopx), "--pixel-size-mm", "0.05", "--segment", "none", "--form", "none",
                      "-o", str(tmp_path / "p.csv")]) == 0
     v = _values(tmp_path / "p.csv", "map")
     assert v["area"] == pytest.approx(32 * 32 * 0.05 ** 2)
     # a TIFF without pixel size holds heights in px: --pixel-size-mm scales them to mm too
-    assert v["Sq"] == pytest.approx(np.std(np.arange(32) * 1e-3) * 0.05, rel=1e-5)
+    assert v["Sq"] == pytest.approx(1e3 * np.std(np.arange(32) * 1e-3) * 0.05, rel=1e-5)  # µm

@@ -18,7 +18,7 @@ from napari_skinps.roughness.workflow import (HeightSource, MeasurementOutputs, 
 from napari_skinps.wrinkles.segmentation import SegmentationError
 
 DX, A, LAM = 0.01, 0.01, 0.25  # mm: pixel, sinusoid amplitude and wavelength
-PLAIN = MeasurementSettings(form="none", segmentation="none", fractal_methods=())
+PLAIN = MeasurementSettings(cutoff_mm=None, form="none", segmentation="none", fractal_methods=())
 
 
 def _sine(shape=(160, 200)):
@@ -49,7 +49,7 @@ def test_detection_is_restricted_to_the_rois():
     z1, core1 = groove(shape, px, angle_deg=0.0, centre_mm=(6.0, -3.0), length_mm=8.0)
     z2, core2 = groove(shape, px, angle_deg=0.0, centre_mm=(6.0, -6.5), length_mm=8.0, tilt=(0.0, 0.0))
     src = HeightSource(z1 + z2, px)
-    settings = MeasurementSettings(segmentation="watershed")
+    settings = MeasurementSettings(cutoff_mm=None, segmentation="watershed")
     both = detect_wrinkles(src, settings)
     upper = detect_wrinkles(src, settings, rois=["rect:1,0.5,4.5,11.5"])
     assert both.max() == 2 and upper.max() == 1
@@ -92,9 +92,9 @@ def test_every_segmentation_choice_finds_an_analytic_groove(method):
     z, core = groove(shape, px, angle_deg=30.0, length_mm=6.0)
     _, near = groove(shape, px, angle_deg=30.0, length_mm=6.0, fwhm_mm=2.5)  # within 1.25 mm of the segment
     src = HeightSource(z, px)
-    labels = detect_wrinkles(src, MeasurementSettings(segmentation=method))
+    labels = detect_wrinkles(src, MeasurementSettings(cutoff_mm=None, segmentation=method))
     assert labels.max() == 1 and (labels > 0)[core].mean() > 0.9 and not (labels > 0)[~near].any()
-    w = run_measurement(src, MeasurementSettings(segmentation=method, fractal_methods=())).report.wrinkles
+    w = run_measurement(src, MeasurementSettings(cutoff_mm=None, segmentation=method, fractal_methods=())).report.wrinkles
     assert len(w["label"]) == 1
     assert w["orientation_deg"][0] == pytest.approx(30.0, abs=1.0)
     assert w["length_mm"][0] == pytest.approx(6.5, abs=0.25)
@@ -103,7 +103,7 @@ def test_every_segmentation_choice_finds_an_analytic_groove(method):
 
 def test_sources_and_choices():
     with pytest.raises(MeasurementError, match="segmentation must be one of watershed, .*none, got 'snake'"):
-        MeasurementSettings(segmentation="snake")
+        MeasurementSettings(cutoff_mm=None, segmentation="snake")
     with pytest.raises(FileNotFoundError, match="no such file or folder"):
         load_height_source("/nonexistent/h.tif")
     with pytest.raises(UsageError, match="channel applies to reconstruction folders"):

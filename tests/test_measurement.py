@@ -11,7 +11,7 @@ from napari_skinps.roi import ROI, RoiError, rectangle
 from napari_skinps.roughness.areal import AREAL_PARAMETERS
 
 DX = 0.01
-PLAIN = MeasurementSettings(form="none", segmentation="none", fractal_methods=())
+PLAIN = MeasurementSettings(cutoff_mm=None, form="none", segmentation="none", fractal_methods=())
 
 
 def sinusoid(shape=(200, 200), wavelength_mm=0.25, amplitude_mm=0.01):
@@ -51,9 +51,9 @@ def test_form_removal_plane_and_polynomial():
     raw = measure(z, pixel_size_mm=DX, settings=PLAIN).rois[0]
     assert raw["Sq"] > 10 * a / np.sqrt(2)
     base = dict(segmentation="none", fractal_methods=())
-    plane = measure(z, pixel_size_mm=DX, settings=MeasurementSettings(form="plane", **base)).rois[0]
+    plane = measure(z, pixel_size_mm=DX, settings=MeasurementSettings(cutoff_mm=None, form="plane", **base)).rois[0]
     assert plane["Sq"] > 1.5 * a / np.sqrt(2)  # a plane cannot remove the curvature
-    poly = measure(z, pixel_size_mm=DX, settings=MeasurementSettings(form="polynomial", form_degree=2,
+    poly = measure(z, pixel_size_mm=DX, settings=MeasurementSettings(cutoff_mm=None, form="polynomial", form_degree=2,
                                                                      **base)).rois[0]
     assert poly["Sq"] == pytest.approx(a / np.sqrt(2), rel=0.01)
 
@@ -63,7 +63,7 @@ def test_l_and_s_filters_transmit_as_iso_16610_61():
     y, _ = np.indices((400, 400)) * DX
     z = sinusoid((400, 400), wavelength_mm=0.2, amplitude_mm=a) + w * np.sin(2 * np.pi * y / 2.0)
     base = dict(form="none", segmentation="none", fractal_methods=())
-    raw = measure(z, pixel_size_mm=DX, settings=MeasurementSettings(**base)).rois[0]
+    raw = measure(z, pixel_size_mm=DX, settings=MeasurementSettings(cutoff_mm=None, **base)).rois[0]
     assert raw["Sq"] == pytest.approx(np.hypot(a, w) / np.sqrt(2), rel=0.01)
     # λc = 0.8 mm: the 2 mm waviness keeps 1 - exp(-π (α λc / λ)²) = 10.5 %, the 0.2 mm roughness ~100 %
     hp = measure(z, pixel_size_mm=DX, rois=[rectangle(50, 50, 349, 349)],
@@ -77,9 +77,13 @@ def test_l_and_s_filters_transmit_as_iso_16610_61():
 
 def test_fractal_dimension_of_fbm_with_fit_range_and_quality():
     D = dimension_from_exponent(3.0)  # 2.5
-    z = fbm_surface(256, 3.0, seed=0, sq_mm=0.02)
-    r = measure(z, pixel_size_mm=DX, settings=MeasurementSettings(form="none", segmentation="none")).rois[0]
-    # at 256² (Sq 0.02 mm, seeds 0-99) estimate - D has mean +0.008 and SD 0.024 (range -0.056..+0.077);
+    # Sq 0.2 mm on 0.01 mm pixels: relief enough for cube counting to mean something (tests/test_fractal.py)
+    z = fbm_surface(256, 3.0, seed=0, sq_mm=0.2)
+    rep = measure(z, pixel_size_mm=DX, settings=MeasurementSettings(cutoff_mm=None, form="none",
+                                                                    segmentation="none"))
+    r = rep.rois[0]
+    assert not [w for w in rep.warnings if "not reported" in w]
+    # the PSD estimate does not depend on the amplitude: at 256² (Sq 0.02 mm, seeds 0-99) estimate - D has mean +0.008 and SD 0.024 (range -0.056..+0.077);
     # ±0.11 = |mean| + 4 SD
     assert r["D_power_spectrum"] == pytest.approx(D, abs=0.11)
     assert r["D_power_spectrum_r_squared"] > 0.9
@@ -89,7 +93,7 @@ def test_fractal_dimension_of_fbm_with_fit_range_and_quality():
     assert r.units["D_cube_counting_scale_min"] == "mm"
     # too small an ROI for cube counting: NaN and a warning, the rest is still measured
     small = measure(z, pixel_size_mm=DX, rois=[rectangle(0, 0, 39, 39, name="small")],
-                    settings=MeasurementSettings(form="none", segmentation="none")).rois[0]
+                    settings=MeasurementSettings(cutoff_mm=None, form="none", segmentation="none")).rois[0]
     assert np.isnan(small["D_cube_counting"]) and any("cube_counting" in w for w in small.warnings)
     assert np.isfinite(small["Sa"])
 
@@ -108,7 +112,7 @@ def _two_grooves(shape=(120, 200)):
 def test_wrinkle_membership_count_density_fraction_and_totals(rule, left, right):
     z, labels = _two_grooves()
     rois = [rectangle(0, 0, 119, 99, name="left"), rectangle(0, 100, 119, 199, name="right")]
-    s = MeasurementSettings(form="none", segmentation="none", fractal_methods=(), membership=rule,
+    s = MeasurementSettings(cutoff_mm=None, form="none", segmentation="none", fractal_methods=(), membership=rule,
                             wrinkle_reference_cutoff_mm=0.5)
     rep = measure(z, pixel_size_mm=DX, rois=rois, labels=labels, settings=s)
     lft, rgt = rep.roi("left"), rep.roi("right")
@@ -127,6 +131,45 @@ def test_wrinkle_membership_count_density_fraction_and_totals(rule, left, right)
     assert rgt["wrinkle_total_length"] == 0.0
 
 
+def test_roi_across_a_longer_wrinkle_clips_length_and_volume_like_the_area_fraction():
+    """A 25 mm ROI across a 48 mm groove of Gaussian cross-section: "in ROI" numbers are clipped, whole are not."""
+    dx, depth, sigma = 0.1, 0.1, 0.3  # mm
+    r, c = np.indices((200, 700))
+    along = (c * dx >= 10) & (c * dx <= 58)  # 48 mm long, along the columns at row 100
+    z = np.where(along, -depth * np.exp(-((r - 100) * dx) ** 2 / (2 * sigma ** 2)), 0.0)
+    half = sigma * np.sqrt(2 * np.log(2))  # the labels are the groove's FWHM band
+    labels = ((np.abs(r - 100) * dx <= half) & along).astype(np.int32)
+    roi = rectangle(5, 20, 15, 44.9, pixel_size_mm=dx, name="mid")  # 250 pixel centres = 25 mm along the groove
+    s = MeasurementSettings(cutoff_mm=None, form="none", segmentation="none", fractal_methods=())
+    rep = measure(z, pixel_size_mm=dx, rois=[roi], labels=labels, settings=s)
+    m = rep.roi("mid")
+    # analytic cross-section of the FWHM band: depth σ √(2π) erf(√ln2) (mm²)
+    from scipy.special import erf
+    cross = depth * sigma * np.sqrt(2 * np.pi) * erf(np.sqrt(np.log(2)))
+    assert m["wrinkle_length_in_roi"] == pytest.approx(25.0, abs=2 * dx)
+    assert m["wrinkle_volume_in_roi"] == pytest.approx(25.0 * cross, rel=0.04)
+    assert m["wrinkle_total_length"] == pytest.approx(48.0, abs=3 * dx)  # the whole member wrinkle
+    assert m["wrinkle_total_volume"] == pytest.approx(48.0 * cross, rel=0.04)
+    n_roi = np.count_nonzero(roi_pixels := (np.abs(r - 100) <= 50) & (c >= 200) & (c < 450))
+    assert m["n_valid"] == n_roi
+    assert m["wrinkle_area_fraction"] == pytest.approx(100 * np.count_nonzero(labels[roi_pixels]) / n_roi)
+    # ... and each "in ROI" number is the whole one scaled by the share of the groove inside the ROI
+    assert m["wrinkle_length_in_roi"] / m["wrinkle_total_length"] == pytest.approx(25 / 48, rel=0.01)
+
+
+def test_default_cutoff_is_the_iso_4288_choice_for_skin():
+    """λc default = what the ISO 4288 clause 7 iteration (Ra, Table 1) selects on the sample's true forehead."""
+    from napari_skinps.roughness.filters import remove_form
+    from napari_skinps.roughness.profile import select_cutoff_iso4288
+
+    st = SkinSampleSettings()
+    z = remove_form(skin_surface_for(st).height_mm.astype(np.float64), method="plane")
+    chosen = [select_cutoff_iso4288(z[row], pixel_size_mm=st.pixel_size_mm, parameter="Ra")[0]
+              for row in range(50, z.shape[0] - 50, 60)]
+    assert MeasurementSettings().cutoff_mm == max(set(chosen), key=chosen.count) == 8.0
+    assert chosen.count(8.0) >= 0.8 * len(chosen)
+
+
 def test_overlap_rule_moves_a_wrinkle_that_is_mostly_elsewhere():
     z, labels = _two_grooves()
     labels[labels == 2] = 0
@@ -136,17 +179,17 @@ def test_overlap_rule_moves_a_wrinkle_that_is_mostly_elsewhere():
     labels[56:60, 100:118] = 3  # 72 px in the right half
     rois = [rectangle(0, 0, 119, 99, name="left"), rectangle(0, 100, 119, 199, name="right")]
     base = dict(form="none", segmentation="none", fractal_methods=(), wrinkle_reference_cutoff_mm=0.5)
-    c = measure(z, pixel_size_mm=DX, rois=rois, labels=labels, settings=MeasurementSettings(**base))
+    c = measure(z, pixel_size_mm=DX, rois=rois, labels=labels, settings=MeasurementSettings(cutoff_mm=None, **base))
     o = measure(z, pixel_size_mm=DX, rois=rois, labels=labels,
-                settings=MeasurementSettings(**base, membership="overlap"))
+                settings=MeasurementSettings(cutoff_mm=None, **base, membership="overlap"))
     assert c.roi("left").wrinkle_labels == (1, 3) and c.roi("right").wrinkle_labels == (2,)
     assert o.roi("left").wrinkle_labels == (1, 3) and o.roi("right").wrinkle_labels == (2,)
     # a wrinkle split 50/50 belongs to both ROIs by overlap, to one by centroid
     labels2 = np.zeros_like(labels)
     labels2[50:54, 50:150] = 1
     o2 = measure(z, pixel_size_mm=DX, rois=rois, labels=labels2,
-                 settings=MeasurementSettings(**base, membership="overlap"))
-    c2 = measure(z, pixel_size_mm=DX, rois=rois, labels=labels2, settings=MeasurementSettings(**base))
+                 settings=MeasurementSettings(cutoff_mm=None, **base, membership="overlap"))
+    c2 = measure(z, pixel_size_mm=DX, rois=rois, labels=labels2, settings=MeasurementSettings(cutoff_mm=None, **base))
     assert o2.roi("left").wrinkle_labels == (1,) == o2.roi("right").wrinkle_labels
     assert sum(len(r.wrinkle_labels) for r in c2.rois) == 1
 
@@ -215,7 +258,7 @@ def test_settings_validation_lists_the_choices():
         MeasurementSettings(segmentation="otsu")
     with pytest.raises(MeasurementError, match="form must be one of none, plane, polynomial"):
         MeasurementSettings(form="sphere")
-    with pytest.raises(MeasurementError, match=r"λs = 3.0 mm\) must be smaller than cutoff_mm \(λc = 2.5 mm"):
+    with pytest.raises(MeasurementError, match=r"short_cutoff_mm \(λs\) = 3 mm must be smaller than cutoff_mm \(λc\) = 2.5 mm"):
         MeasurementSettings(short_cutoff_mm=3.0, cutoff_mm=2.5)
     with pytest.raises(MeasurementError, match="choose from height, hybrid, spatial, functional"):
         MeasurementSettings(families=("height", "bogus"))
@@ -228,6 +271,6 @@ def test_settings_validation_lists_the_choices():
 
 
 def test_families_subset_limits_the_parameters():
-    r = measure(sinusoid(), pixel_size_mm=DX, settings=MeasurementSettings(
+    r = measure(sinusoid(), pixel_size_mm=DX, settings=MeasurementSettings(cutoff_mm=None, 
         form="none", segmentation="none", fractal_methods=(), families=("height",))).rois[0]
     assert "Sa" in r.values and "Sdq" not in r.values and "Sal" not in r.values

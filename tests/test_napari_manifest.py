@@ -56,7 +56,9 @@ def test_contributions(manifest):
     writers = {w.command: w for w in c.writers}
     assert writers["napari-skinps.write_acquisition"].filename_extensions == [".skinps.tif"]
     assert ".tif" in writers["napari-skinps.write_height"].filename_extensions
-    assert [s.display_name for s in c.sample_data] == ["Synthetic skin patch (forehead)"]
+    assert [s.display_name for s in c.sample_data] == ["Synthetic skin patch (forehead)",
+                                                       "ColorChecker chart photograph (calibration)",
+                                                       "Polarised skin capture (parallel + crossed)"]
     assert [w.display_name for w in c.widgets][0] == "Reconstruction"
     assert {w.command for w in c.widgets} <= {cmd.id for cmd in c.commands}
 

@@ -118,7 +118,7 @@ def test_nan_pixels_give_nan_samples_only_where_the_interpolation_reads_them():
     out = sample_profile(_sine(), [(100, 550), (100, 650)], pixel_size_mm=PX)
     np.testing.assert_array_equal(np.isnan(out.heights_mm["height"]), out.points_px[:, 1] > 599)
     green = profile_roughness(prof.heights_mm["green"], spacing_mm=PX)
-    assert list(green.values) == ["Ra", "Rq", "Rsk", "Rku", "Rp", "Rv", "Rz", "Rt", "Rdq"]
+    assert list(green.values) == ["Ra", "Rq", "Rsk", "Rku", "Rp", "Rv", "Rz", "Rt", "Rdq", "Rsm"]
     assert green["Ra"] == pytest.approx(red["Ra"], rel=0.005)  # 5 of 580 samples less change little
 
 

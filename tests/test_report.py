@@ -40,12 +40,19 @@ def test_csv_has_one_row_per_roi_per_number_with_units(rep, tmp_path):
     assert list(rows[0]) == ["roi", "group", "parameter", "value", "unit"]
     assert len(rows) == sum(len(r.values) for r in rep.rois)
     by = {(r["roi"], r["parameter"]): r for r in rows}
+    # the units a researcher reads: heights µm, volumes µm³/mm² (1 mm³ = 1e9 µm³), mm², 1/cm²; lengths mm
+    shown = {"mm": (1.0, "mm"), "1": (1.0, "1"), "%": (1.0, "%"), "deg": (1.0, "deg"), "px": (1.0, "px"),
+             "mm2": (1.0, "mm²"), "mm3": (1.0, "mm³"), "1/cm2": (1.0, "1/cm²"), "mm3/mm2": (1e9, "µm³/mm²")}
+    heights = {"Sa", "Sq", "Sp", "Sv", "Sz", "Sk", "Spk", "Svk"}
     for r in rep.rois:
         for k, v in r.values.items():
             row = by[(r.name, k)]
-            assert row["unit"] == r.units[k] and row["group"] == r.groups[k]
-            assert (row["value"] == "" and np.isnan(v)) or float(row["value"]) == v  # full precision
-    assert by[("left", "Sa")]["unit"] == "mm" and by[("left", "wrinkle_density")]["unit"] == "1/cm2"
+            factor, unit = (1e3, "µm") if k in heights else shown[r.units[k]]
+            assert row["unit"] == unit and row["group"] == r.groups[k]
+            assert (row["value"] == "" and np.isnan(v)) or float(row["value"]) == pytest.approx(v * factor,
+                                                                                                rel=1e-15)
+    assert by[("left", "Sa")]["unit"] == "µm" and by[("left", "wrinkle_density")]["unit"] == "1/cm²"
+    assert by[("left", "Sal")]["unit"] == "mm" and by[("left", "area")]["unit"] == "mm²"
     assert by[("right", "wrinkle_count")]["value"] == "1.0"
 
 
@@ -55,6 +62,9 @@ def test_wrinkle_csv_lists_each_wrinkle_with_its_roi(rep, tmp_path):
     assert [(r["roi"], r["label"]) for r in rows] == [("left", "1"), ("right", "2")]
     assert float(rows[0]["length_mm"]) == pytest.approx(rep.wrinkles["length_mm"][0])
     assert "volume_mm3" in rows[0] and "rois" not in rows[0]
+    # depths in µm, the column named so; the JSON keeps mm (its keys and units are the stable schema /1)
+    assert float(rows[0]["max_depth_um"]) == pytest.approx(1e3 * rep.wrinkles["max_depth_mm"][0])
+    assert "max_depth_mm" not in rows[0] and "mean_depth_um" in rows[0]
 
 
 def test_json_has_settings_geometry_version_and_only_non_identifying_metadata(rep, tmp_path):
@@ -79,7 +89,7 @@ def test_json_has_settings_geometry_version_and_only_non_identifying_metadata(re
 
 def test_nan_becomes_empty_csv_field_and_json_null(tmp_path):
     z = np.random.default_rng(0).standard_normal((40, 40)) * 0.01
-    r = measure(z, pixel_size_mm=DX, settings=MeasurementSettings(segmentation="none", form="none"))
+    r = measure(z, pixel_size_mm=DX, settings=MeasurementSettings(cutoff_mm=None, segmentation="none", form="none"))
     assert np.isnan(r.rois[0]["D_cube_counting"])  # 40 px: too few box sizes
     paths = write_report(r, tmp_path / "n.csv")
     row = [x for x in report_rows(r) if x["parameter"] == "D_cube_counting"][0]

@@ -245,7 +245,7 @@ def test_constant_or_plane_flattened_by_form_removal_is_refused_naming_the_roi(f
     from napari_skinps.roughness.measurement import MeasurementSettings, measure
     from napari_skinps.roughness.settings import MeasurementError
 
-    settings = MeasurementSettings(form=form, segmentation="none", fractal_methods=())
+    settings = MeasurementSettings(cutoff_mm=None, form=form, segmentation="none", fractal_methods=())
     for z in (np.full((96, 96), 1.25), _plane(96, 10.0)[2]):
         with pytest.raises(MeasurementError, match="ROI 'map': height_mm has no relief"):
             measure(z, pixel_size_mm=0.065, settings=settings)
@@ -257,7 +257,7 @@ def test_one_nanometre_sinusoid_on_a_10_mm_plane_is_measured():
     x, _, plane = _plane(256, 10.0)
     a = 1e-6  # 1 nm in mm
     z = plane + a * np.cos(2 * np.pi * x / (32 * DX))  # cos over whole periods: orthogonal to the plane
-    rep = measure(z, pixel_size_mm=DX, settings=MeasurementSettings(form="plane", segmentation="none",
+    rep = measure(z, pixel_size_mm=DX, settings=MeasurementSettings(cutoff_mm=None, form="plane", segmentation="none",
                                                                      fractal_methods=()))
     assert rep.rois[0].values["Sq"] == pytest.approx(a / np.sqrt(2), rel=1e-3)
     assert areal_parameters(a * np.cos(2 * np.pi * x / 0.32), pixel_size_mm=DX)["Sq"] == pytest.approx(

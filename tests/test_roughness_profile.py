@@ -130,3 +130,44 @@ def test_select_cutoff_iso4288_converges_to_the_table_row(ra_um, expected):
     assert lc == expected
     assert iso4288_cutoff(Ra_mm=res["Ra"]) == expected
     assert res.settings["sampling_length_mm"] == expected
+
+
+# --- Rsm (ISO 4287 mean width of profile elements, §3.1.1 discrimination) -----------------------------------
+@pytest.mark.parametrize("period_mm", [0.05, 0.1, 0.137])
+def test_rsm_of_a_sinusoid_is_its_period(period_mm):
+    x = np.arange(int(5.5 * LR / DX)) * DX
+    r = profile_parameters(A * np.sin(2 * np.pi * x / period_mm + 0.3), pixel_size_mm=DX, sampling_length_mm=LR)
+    assert r["Rsm"] == pytest.approx(period_mm, rel=2e-3) and r.units["Rsm"] == "mm"
+
+
+def _cycles(*cycles, repeat):
+    """Whole sine cycles ``(period_mm, amplitude_mm)`` one after the other, ``repeat`` times."""
+    parts = [amp * np.sin(2 * np.pi * np.arange(n) / n) for _ in range(repeat)
+             for period, amp in cycles if (n := int(round(period / DX)))]
+    return np.concatenate(parts)
+
+
+def test_rsm_of_a_two_period_profile_is_the_mean_width():
+    # elements of 0.06 and 0.10 mm, alternating; 15 pairs per 2.4 mm sampling length (whose 1 % is below the
+    # narrower half-wave), so the element cut by its ends shifts the mean by < 1 %
+    z = _cycles((0.06, A), (0.10, A), repeat=80)
+    r = profile_parameters(z, pixel_size_mm=DX, sampling_length_mm=2.4)
+    assert r["Rsm"] == pytest.approx(0.08, rel=0.01)
+
+
+def test_rsm_height_discrimination_at_ten_percent_of_rz():
+    # Rz = 2A; a cycle of amplitude 4 % of Rz is no element of its own (it widens its neighbour), 16 % is one
+    shallow = profile_parameters(_cycles((0.1, A), (0.1, 0.04 * 2 * A), repeat=30), pixel_size_mm=DX,
+                                 sampling_length_mm=LR)
+    assert shallow["Rsm"] == pytest.approx(0.2, rel=0.02)
+    deep = profile_parameters(_cycles((0.1, A), (0.1, 0.16 * 2 * A), repeat=30), pixel_size_mm=DX,
+                              sampling_length_mm=LR)
+    assert deep["Rsm"] == pytest.approx(0.1, rel=0.02)
+
+
+def test_rsm_spacing_discrimination_at_one_percent_of_the_sampling_length():
+    # a ripple of 40 % Rz crosses the mean line near the big sinusoid's crossings; its elements are 0.005 mm
+    # wide, under 1 % of lr = 0.008 mm, so they are merged and Rsm stays the sinusoid's period
+    x = np.arange(int(5.5 * LR / DX)) * DX
+    z = A * np.sin(2 * np.pi * x / LAM) + 0.4 * A * np.sin(2 * np.pi * x / 0.005)
+    assert profile_parameters(z, pixel_size_mm=DX, sampling_length_mm=LR)["Rsm"] == pytest.approx(LAM, rel=0.02)

@@ -8,7 +8,7 @@ from napari_skinps.reconstruction.photometric_stereo import photometric_stereo
 from napari_skinps.polarisation.separation import separate_acquisition
 from napari_skinps.reflectance import TorranceSparrowParams
 from napari_skinps.reflectance import PhongParams, WardParams, phong
-from napari_skinps.synthetic.rendering import light_ring
+from napari_skinps.synthetic.rendering import PENETRATION_DEPTH_MM, SubsurfaceParams, light_ring
 from napari_skinps.synthetic.rendering_polarised import (groove_plane_angles, render_polarised, specular_polarisation,
                                                v_groove_height)
 from napari_skinps.polarisation.specular_shape import search_space, shape_from_specular, specular_height
@@ -81,7 +81,11 @@ def groove():
     h = v_groove_height((96, 128), pixel_size_mm=PS, half_width_mm=HALF)
     L = light_ring(4, 40, 0)
     ts = TorranceSparrowParams(rho_s=1.0, m=0.3)
-    r = render_polarised(h, pixel_size_mm=PS, light_dirs=L, specular=ts, bit_depth=None, exposure=0.8, seed=3)
+    # the subsurface spread these thesis §5.7 numbers were measured with (red: 0.8 mm, half the light); the
+    # renderer's default since issue 13 (1/σ_tr of Jensen et al. 2001's Skin1, red 3.7 mm) flattens the diffuse
+    old_sss = SubsurfaceParams(scale=0.5, penetration_depth_mm=PENETRATION_DEPTH_MM, fraction=0.5)
+    r = render_polarised(h, pixel_size_mm=PS, light_dirs=L, specular=ts, bit_depth=None, exposure=0.8, seed=3,
+                         subsurface=old_sss)
     sep = separate_acquisition(r.acquisition, channels="red")
     f_par, f_cr = specular_polarisation(L)
     return sep.specular[..., 0], sep.diffuse[..., 0], L, ts, f_par - f_cr

@@ -1,10 +1,11 @@
-"""Per-channel subsurface fraction of the renderer (thesis §4.2): only the channel whose fraction changes
-changes, a scalar fraction is the same value in every channel, and the default is SUBSURFACE_FRACTION."""
+"""Per-channel subsurface fraction of the renderer: only the channel whose fraction changes changes, a scalar
+fraction is the same value in every channel, and the default is derived from published skin optics."""
 
 import numpy as np
 import pytest
 
-from napari_skinps.synthetic.light_transport import SUBSURFACE_FRACTION, SubsurfaceParams, subsurface_scatter
+from napari_skinps.synthetic.light_transport import (DIFFUSION_LENGTH_MM, SKIN_OPTICS, SUBSURFACE_FRACTION,
+                                                     SubsurfaceParams, subsurface_scatter)
 from napari_skinps.synthetic.rendering import SkinSampleSettings, render_skin_sample, skin_surface_for
 
 SMALL = dict(shape=(96, 96), pixel_size_mm=0.065, seed=3, bit_depth=None, noise=False)
@@ -14,18 +15,19 @@ def _render(fraction):
     return render_skin_sample(SkinSampleSettings(subsurface=SubsurfaceParams(fraction=fraction), **SMALL))
 
 
-def test_scalar_and_uniform_dict_render_identically_and_the_default_is_per_channel():
+def test_scalar_and_uniform_dict_render_identically_and_the_default_is_derived_from_published_optics():
     uniform = _render(0.5).images
     # a dict with the same value everywhere (white = mean = 0.5) is bit-identical to the scalar
     np.testing.assert_array_equal(_render({"red": 0.5, "green": 0.5, "blue": 0.5}).images, uniform)
-    # the default is the per-channel SUBSURFACE_FRACTION (red 0.5, green/blue 0.1): red as the uniform 0.5,
-    # green and blue less blurred
-    assert SUBSURFACE_FRACTION == {"red": 0.5, "green": 0.1, "blue": 0.1}
-    assert SubsurfaceParams().fraction_for("white") == pytest.approx(0.7 / 3)
+    # the default: one fraction for every channel (not chosen per channel), lengths 1/σ_tr of Jensen et al.
+    # 2001's Skin1 (σ_s', σ_a per channel), i.e. 3.67, 1.37, 0.68 mm
+    assert SUBSURFACE_FRACTION == {"red": 0.5, "green": 0.5, "blue": 0.5}
+    for c, (ss, sa) in SKIN_OPTICS.items():
+        assert DIFFUSION_LENGTH_MM[c] == pytest.approx(1 / np.sqrt(3 * sa * (sa + ss)), abs=1e-3)
+    assert DIFFUSION_LENGTH_MM == pytest.approx({"red": 3.673, "green": 1.367, "blue": 0.683}, abs=1e-3)
+    assert SubsurfaceParams().fraction_for("white") == pytest.approx(0.5)
     default = render_skin_sample(SkinSampleSettings(**SMALL)).images
-    np.testing.assert_array_equal(default, _render(dict(SUBSURFACE_FRACTION)).images)
-    np.testing.assert_array_equal(default[..., 0], uniform[..., 0])
-    assert np.abs(default[..., 1] - uniform[..., 1]).max() > 1e-2 * uniform[..., 1].max()
+    np.testing.assert_array_equal(default, uniform)
 
 
 def test_per_channel_fraction_changes_only_that_channel():

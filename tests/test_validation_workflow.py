@@ -8,8 +8,9 @@ import pytest
 
 from napari_skinps.io.native import write_height_tiff
 from napari_skinps.synthetic.rendering import SkinSampleSettings, skin_surface_for
+from napari_skinps.validation.errors import message_for
 from napari_skinps.validation.metrics import ValidationError
-from napari_skinps.validation.reference import simulate_reference
+from napari_skinps.validation.reference import ERROR_MAP_FLOOR_UM, error_map_limit_um, simulate_reference
 from napari_skinps.validation.registration import COARSE_METHODS, ICP_METHODS
 from napari_skinps.validation.workflow import (COARSE_CHOICES, ICP_CHOICES, ValidationSettings, reference_scale,
                                                run_validation)
@@ -22,8 +23,29 @@ def test_reference_scale_rule():
     assert reference_scale(0.028, None) == 0.028  # the file's
     assert reference_scale(0.028, 0.035) == 0.035  # the override wins
     assert reference_scale(None, 0.035) == 0.035  # e.g. a .npy
-    with pytest.raises(ValidationError, match="ref.npy: the reference has no pixel size.*--reference-pixel-size-mm"):
+    # the library names the setting; each front end words it (validation.errors.message_for)
+    with pytest.raises(ValidationError, match="ref.npy: the reference has no pixel size; set "
+                                              "reference_pixel_size_mm$") as info:
         reference_scale(None, None, source="ref.npy")
+    assert info.value.setting == "reference_pixel_size_mm"
+    assert message_for(info.value, {"reference_pixel_size_mm": "the 'px' box"}).endswith("set the 'px' box")
+    assert message_for(info.value, {}) == str(info.value)
+
+
+def test_error_map_limit_floor_and_cover():
+    rng = np.random.default_rng(1)
+    noise = rng.normal(0.0, 1e-6, (50, 50))  # 0.001 µm: a perfect match
+    assert error_map_limit_um(noise) == ERROR_MAP_FLOOR_UM == 2.0
+    assert error_map_limit_um(noise, floor_um=0.5) == 0.5
+    bump = noise.copy()
+    bump[10:30, 10:30] += 0.02  # 20 µm over 16 % of the map: covered
+    assert error_map_limit_um(bump) == pytest.approx(20.0)
+    for top_um, limit in ((2.3, 3.0), (4.0, 4.0), (5.2, 10.0), (0.0123 * 1000, 20.0), (470.0, 500.0)):
+        assert error_map_limit_um(np.full((4, 4), top_um / 1000.0), floor_um=1.0) == pytest.approx(limit)
+    assert error_map_limit_um(np.full((4, 4), 0.002), floor_um=2.5) == 2.5  # below the floor: the floor itself
+    assert error_map_limit_um(np.full((4, 4), np.nan)) == 2.0
+    with pytest.raises(ValidationError, match="floor"):
+        error_map_limit_um(noise, floor_um=0.0)
 
 
 def test_settings_choices_and_register_options():

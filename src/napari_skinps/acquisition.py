@@ -148,9 +148,14 @@ class AcquisitionMetadata:
             -o NEW --subject-id CODE`` replaces the ID (convert refuses to copy the old one), as does
             ``dataclasses.replace(meta, subject_id=CODE)``.
         """
+        if d is not None and not isinstance(d, dict):
+            raise AcquisitionError(f"metadata must be a JSON object, got {type(d).__name__}")
         d = dict(d or {})
         known = {f.name for f in dataclasses.fields(cls)}
-        extra = dict(d.pop("extra", {}) or {})
+        extra = d.pop("extra", {}) or {}
+        if not isinstance(extra, dict):
+            raise AcquisitionError(f"metadata.extra must be a JSON object, got {type(extra).__name__}")
+        extra = dict(extra)
         extra.update({k: d.pop(k) for k in list(d) if k not in known or k.startswith("_")})
         values = {k: ("" if v is None else str(v)) for k, v in d.items()}
         problem = _subject_id_problem(values.get("subject_id", ""))

@@ -16,6 +16,12 @@ contributions:
     - id: napari-skinps.sample_skin_forehead
       title: Load the synthetic forehead skin patch
       python_name: napari_skinps._napari.sample_data:skin_forehead
+    - id: napari-skinps.sample_chart_photo
+      title: Load a ColorChecker chart photograph (for the Calibration dock)
+      python_name: napari_skinps._napari.sample_data:chart_photo
+    - id: napari-skinps.sample_polarised_skin
+      title: Load a polarised skin capture (for the Polarisation dock)
+      python_name: napari_skinps._napari.sample_data:polarised_skin
     - id: napari-skinps.reconstruction_widget
       title: Photometric-stereo reconstruction dock
       python_name: napari_skinps._widgets.reconstruction:ReconstructionWidget
@@ -57,6 +63,12 @@ contributions:
     - command: napari-skinps.sample_skin_forehead
       key: skin_forehead
       display_name: Synthetic skin patch (forehead)
+    - command: napari-skinps.sample_chart_photo
+      key: chart_photo
+      display_name: ColorChecker chart photograph (calibration)
+    - command: napari-skinps.sample_polarised_skin
+      key: polarised_skin
+      display_name: Polarised skin capture (parallel + crossed)
   widgets:
     - command: napari-skinps.reconstruction_widget
       display_name: Reconstruction

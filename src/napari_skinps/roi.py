@@ -262,7 +262,7 @@ def read_rois_json(path: str | os.PathLike, *, pixel_size_mm: float | None) -> l
     path = Path(path)
     try:
         doc = json.loads(path.read_text())
-    except (OSError, json.JSONDecodeError) as exc:
+    except (OSError, ValueError) as exc:  # ValueError: invalid JSON or bytes that are not UTF-8
         raise RoiError(f"{path}: cannot read ROI JSON ({exc})") from None
     entries = doc.get("rois") if isinstance(doc, dict) else doc
     if not isinstance(entries, list) or not entries:

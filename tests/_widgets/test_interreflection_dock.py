@@ -11,7 +11,9 @@ from qtpy.QtCore import Qt
 from widget_helpers import nonblank
 
 from napari_skinps._widgets.interreflection import InterreflectionWidget
+from napari_skinps.interreflection.correction import CORRECTION_METHODS
 from napari_skinps.interreflection.gradient_spread import OPTIMISED_CG_ITERATIONS, GradientSpreadParams
+from napari_skinps.interreflection.workflow import CorrectionSettings
 from napari_skinps._napari.layers import reconstruction_layers
 from napari_skinps.reconstruction.pipeline import reconstruct
 from napari_skinps.synthetic.rendering import SkinSampleSettings, render_skin_sample, skin_surface_for
@@ -44,6 +46,11 @@ def _click_run(qtbot, dock):
     assert dock.progress.value == dock.progress.max == 100 and dock.status.value != "failed", dock.error.value
 
 
+def shot_size(viewer):
+    """The canvas's (height, width) in screen pixels."""
+    return viewer.screenshot(canvas_only=True, flash=False).shape[:2]
+
+
 def _shown(dock, widget) -> bool:
     return widget.native.isVisibleTo(dock)
 
@@ -55,7 +62,10 @@ def _rms(a, b):
 def test_gradient_spread_adds_layers_and_profile(make_napari_viewer, qtbot, skin):
     surf, rec = skin
     viewer, dock = _viewer_with(make_napari_viewer, rec)
-    assert dock.method.value == "gradient_spread" and _shown(dock, dock.path) and not _shown(dock, dock.labels)
+    # the default method is the settings' default; its choices the registry's
+    assert dock.method.value == CorrectionSettings().method and set(dock.method.choices) == set(CORRECTION_METHODS)
+    dock.method.value = "gradient_spread"
+    assert _shown(dock, dock.path) and not _shown(dock, dock.labels)
     # untouched, the boxes are the method's defaults (the search space's lower bound and the CG count included)
     assert GradientSpreadParams(**dock.params()) == GradientSpreadParams()
     dock.path.value = "quadratic"
@@ -64,16 +74,15 @@ def test_gradient_spread_adds_layers_and_profile(make_napari_viewer, qtbot, skin
     _click_run(qtbot, dock)
     assert dock.status.value.startswith("gradient_spread:"), dock.status.value
     corr = viewer.layers["height corrected (gradient_spread)"]
-    diff = viewer.layers["difference (corrected − red)"]
+    diff = viewer.layers["difference gradient_spread (corrected − red)"]
     assert tuple(corr.scale) == pytest.approx((PS, PS)) and tuple(diff.scale) == pytest.approx((PS, PS))
     # the red height the dock integrated from the Reconstruction's normals equals the Reconstruction's (both dct)
     # (up to the constant that makes the difference 0 where the method did not act)
     off = corr.data - diff.data - rec["red"].height
     assert np.nanstd(off) < 2e-5 and abs(float(np.nanmedian(diff.data[~dock.result.wrinkle_mask]))) < 1e-7
-    # better than red and green against the renderer's truth (measured 0.39 × red, 0.67 × green at this size and
-    # seed; 0.67 × red, 0.96 × green with the uniform subsurface fraction used until 2026-12-15)
-    assert _rms(corr.data, surf.height_mm) < 0.6 * _rms(rec["red"].height, surf.height_mm)
-    assert _rms(corr.data, surf.height_mm) < 0.85 * _rms(rec["green"].height, surf.height_mm)
+    # better than red against the renderer's truth (measured 0.75 × red, 1.17 × green at this size and seed with
+    # the subsurface default derived from Jensen et al. 2001, issue 13; 0.39 × red, 0.67 × green before)
+    assert _rms(corr.data, surf.height_mm) < 0.8 * _rms(rec["red"].height, surf.height_mm)
     lines = dock.axes.get_lines()
     assert len(lines) == 2 and len(lines[0].get_xdata()) > 30
     before, after = (np.asarray(ln.get_ydata()) for ln in lines)
@@ -94,7 +103,7 @@ def test_segmentation_with_labels_layer_and_missing_channel(make_napari_viewer, 
     _click_run(qtbot, dock)
     assert dock.result.params["segmentation"]["mask_growth"] == 0.0
     assert np.array_equal(dock.result.wrinkle_mask, surf.wrinkle_mask)
-    d = viewer.layers["difference (corrected − red)"].data
+    d = viewer.layers["difference segmentation (corrected − red)"].data
     outside = ~surf.wrinkle_mask
     assert np.nanmax(np.abs(d[outside])) < 1e-6          # red kept outside the wrinkles: difference exactly 0
     assert np.nanmax(d) < 1e-6 and np.nanmin(d) < -1e-3   # the min rule only deepens (by > 1 µm somewhere)
@@ -143,7 +152,7 @@ def test_calibrate_w_against_a_reference_layer_then_run(make_napari_viewer, qtbo
     assert dock.worker is not None and not dock.run_button.enabled and not dock.calibrate_button.enabled
     qtbot.waitUntil(lambda: dock.worker is None, timeout=TIMEOUT_MS)
     cal = dock.calibration
-    assert cal is not None, dock.status.value
+    assert cal is not None, (dock.status.value, dock.error.value)
     assert dock.weight.value == pytest.approx(cal.weight) and dock.status.value.startswith(f"w = {cal.weight:.2f}")
     assert "registered" in dock.status.value and cal.rms_at(cal.weight) < cal.rms_at(0.5)
     _click_run(qtbot, dock)
@@ -183,7 +192,7 @@ def test_folder_input_and_save_as_the_cli_does(make_napari_viewer, qtbot, skin, 
     _click_run(qtbot, dock)
     corr = viewer.layers["height corrected (segmentation)"].data
     # the folder's normals are the Reconstruction's: the red height integrates back to its height (dct)
-    off = corr - viewer.layers["difference (corrected − red)"].data - rec["red"].height
+    off = corr - viewer.layers["difference segmentation (corrected − red)"].data - rec["red"].height
     assert np.nanstd(off) < 2e-5
     assert _rms(corr, surf.height_mm) < _rms(rec["red"].height, surf.height_mm)
     assert dock.save_button.enabled
@@ -192,9 +201,103 @@ def test_folder_input_and_save_as_the_cli_does(make_napari_viewer, qtbot, skin, 
     qtbot.waitUntil(lambda: dock.worker is None, timeout=TIMEOUT_MS)
     assert dock.status.value == f"saved to {out.resolve()}", dock.error.value
     record = json.loads((out / "correction.json").read_text())
-    assert record["method"] == "segmentation" and record["input"] == str(folder.resolve())
+    assert record["method"] == "segmentation" and record["input"] == folder.name
     h, ps, unit = read_height_tiff(out / "height_corrected.tif")
     assert ps == pytest.approx(PS) and unit == "mm" and np.allclose(h, corr, equal_nan=True)
     dock.save(folder=out)                                        # never over an existing output
     qtbot.waitUntil(lambda: dock.worker is None, timeout=TIMEOUT_MS)
     assert dock.status.value == "failed" and "not empty" in dock.error.value
+
+
+def test_each_method_keeps_its_layers_and_draws_its_profile_line(make_napari_viewer, qtbot, skin):
+    surf, rec = skin
+    viewer, dock = _viewer_with(make_napari_viewer, rec)
+    dock.method.value = "gradient_spread"
+    _click_run(qtbot, dock)
+    spread = np.array(viewer.layers["difference gradient_spread (corrected − red)"].data)
+    dock.method.value = "segmentation"
+    _click_run(qtbot, dock)
+    # the second method's difference is a layer of its own: the first is still there, unchanged
+    seg = viewer.layers["difference segmentation (corrected − red)"].data
+    assert np.array_equal(viewer.layers["difference gradient_spread (corrected − red)"].data, spread, equal_nan=True)
+    assert np.nanmax(np.abs(seg - spread)) > 1e-3
+    for m in ("gradient_spread", "segmentation"):
+        assert f"height corrected ({m})" in viewer.layers and f"profile line ({m})" in viewer.layers
+
+    # the plotted profile's line is drawn, in mm: a 4 mm Shapes line through the deepest change
+    line = viewer.layers["profile line (segmentation)"]
+    assert type(line).__name__ == "Shapes" and line.shape_type == ["line"]
+    assert tuple(line.scale) == pytest.approx((PS, PS))
+    ends = np.array([line.data_to_world(p) for p in line.data[0]])
+    assert np.linalg.norm(ends[1] - ends[0]) == pytest.approx(4.0, abs=0.05)  # mm (2 mm to each side)
+    assert np.asarray(dock.profile.distance_mm)[-1] == pytest.approx(4.0, abs=0.1)  # the plot's x spans the same
+    r, c = np.unravel_index(np.nanargmin(dock.result.difference_mm), seg.shape)
+    mid = ends.mean(axis=0) / PS
+    assert np.hypot(mid[0] - r, mid[1] - c) < 1.0  # the line's middle is the most corrected pixel
+    # what is drawn: yellow pixels along the line's direction on the canvas
+    for ly in viewer.layers:
+        ly.visible = ly is line
+    cam = viewer.scene.camera
+    cam.center = tuple(ends.mean(axis=0))
+    cam.zoom = 0.8 * min(shot_size(viewer)) / 4.0  # canvas px per mm: the 4 mm line fills 80 %
+    shot = viewer.screenshot(canvas_only=True, flash=False)[..., :3].astype(int)
+    yellow = (shot[..., 0] > 200) & (shot[..., 1] > 200) & (shot[..., 2] < 80)
+    rows, cols = np.nonzero(yellow)
+    assert rows.size > 0.8 * 0.8 * min(shot_size(viewer)), rows.size  # a line ≥ 1 px wide over its length
+    v = np.linalg.svd(np.stack([rows - rows.mean(), cols - cols.mean()]), full_matrices=False)[0][:, 0]
+    u = (ends[1] - ends[0]) / np.linalg.norm(ends[1] - ends[0])
+    assert abs(float(v @ u)) > 0.99, (v, u)
+
+
+def test_wrinkles_choice_is_explicit_and_prefers_painted_labels(make_napari_viewer, qtbot, skin):
+    from napari_skinps._widgets.interreflection import AUTOMATIC
+
+    surf, rec = skin
+    viewer, dock = _viewer_with(make_napari_viewer, rec)
+    viewer.add_labels(np.zeros(surf.wrinkle_mask.shape, np.uint8), name="sample mask", scale=(PS, PS),
+                      metadata={"skinps_kind": "mask"})
+    dock.method.value = "segmentation"
+    # no wrinkle labels (an acquisition mask is none): "automatic" is a named choice, not an empty box
+    assert dock.labels.value == AUTOMATIC and "sample mask" not in [str(c) for c in dock.labels.choices]
+    assert dock.labels.native.currentText().startswith("automatic")
+    _click_run(qtbot, dock)
+    assert "wrinkles: automatic segmentation of the red height" in dock.status.value, dock.status.value
+    # wrinkle labels appear (e.g. from the Wrinkles dock): chosen by default; a second one painted by hand wins
+    viewer.add_labels(surf.wrinkle_labels, name="wrinkles", scale=(PS, PS))
+    assert dock.labels.value is viewer.layers["wrinkles"]
+    viewer.add_labels(np.zeros_like(surf.wrinkle_labels), name="other", scale=(PS, PS))
+    assert dock.labels.value is viewer.layers["other"]  # the newest, nothing painted yet
+    edited = viewer.layers["wrinkles"]
+    edited.paint((5, 5), 9)  # what the brush does
+    assert dock.labels.value is edited
+    dock.growth.value = 0.0
+    _click_run(qtbot, dock)
+    assert "wrinkles: labels 'wrinkles' (painted by hand)" in dock.status.value, dock.status.value
+    painted = np.asarray(edited.data) > 0
+    assert painted.sum() > surf.wrinkle_mask.sum() and painted[5, 5]
+    assert np.array_equal(dock.result.wrinkle_mask, painted)  # the painted pixels are the ones corrected
+    # the user's pick stays when layers come and go
+    dock.labels.value = AUTOMATIC
+    viewer.add_labels(surf.wrinkle_labels, name="third", scale=(PS, PS))
+    assert dock.labels.value == AUTOMATIC
+
+
+def test_summary_states_area_and_rms_change(make_napari_viewer, qtbot, skin):
+    surf, rec = skin
+    viewer, dock = _viewer_with(make_napari_viewer, rec)
+    viewer.add_labels(surf.wrinkle_labels, name="wrinkles", scale=(PS, PS))
+    dock.method.value = "segmentation"
+    dock.growth.value = 0.0  # corrects exactly the drawn pixels
+    _click_run(qtbot, dock)
+    text = dock.status.value
+    assert " px changed" not in text and "mm²" in text and "changed by more than 1 µm" in text, text
+    # the numbers against what the method is: red kept outside the wrinkles, so no area changes there and the
+    # RMS change outside is 0.0 µm; the changed area is inside the drawn wrinkles (≤ their area, > 0)
+    import re
+
+    changed = float(re.search(r"^segmentation: ([0-9.]+) mm²", text).group(1))
+    wrinkle_mm2 = surf.wrinkle_mask.sum() * PS * PS
+    assert 0.1 * wrinkle_mm2 < changed <= wrinkle_mm2 + 0.05, (changed, wrinkle_mm2)
+    inside, outside = (float(v) for v in re.search(r"RMS change ([0-9.]+) µm where the method acted, ([0-9.]+) µm "
+                                                   r"elsewhere", text).groups())
+    assert outside == 0.0 and inside > 1.0

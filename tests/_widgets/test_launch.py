@@ -8,7 +8,7 @@ import pytest
 from napari_skinps import cli
 from napari_skinps._widgets.launch import open_viewer
 
-from widget_helpers import PIXEL_SIZE_MM, nonblank
+from widget_helpers import PIXEL_SIZE_MM
 
 
 def test_open_viewer_runs_the_dock_and_switches_to_3d(qtbot, sphere_acq):
@@ -19,8 +19,16 @@ def test_open_viewer_runs_the_dock_and_switches_to_3d(qtbot, sphere_acq):
         assert dock.integrator.value == "lsq" and dock.ps_method.value == "robust"  # robust=True: its alias
         assert dock.reconstruction.parameters["ps_method"] == "robust"
         assert tuple(viewer.layers["height red"].scale) == pytest.approx((PIXEL_SIZE_MM, PIXEL_SIZE_MM))
-        assert "surface" in viewer.layers
-        assert nonblank(viewer.screenshot(canvas_only=True, flash=False))
+        # 3D shows the Surface alone (issue 16 item 3), shaded: the albedo is uniform on the sphere, so any
+        # spread of brightness over it comes from the relief (a flat image of the albedo has none)
+        qtbot.waitUntil(lambda: "surface" in viewer.layers, timeout=5_000)
+        assert [ly.name for ly in viewer.layers if ly.visible] == ["surface"]
+        assert tuple(viewer.scene.camera.angles) != (0, 0, 0)  # tilted, so the relief shows
+        flat = viewer.layers["albedo"].data[np.isfinite(viewer.layers["height red"].data)]
+        assert np.ptp(flat, axis=0).max() < 1e-3
+        shot = viewer.screenshot(canvas_only=True, flash=False)[..., :3].astype(float)
+        lit = shot.sum(axis=-1) > 30  # the sphere against the black canvas
+        assert lit.mean() > 0.05 and np.std(shot.mean(axis=-1)[lit]) > 15
         truth = sphere_acq.ground_truth.height_mm
         h = viewer.layers["height red"].data
         inside = np.isfinite(h) & sphere_acq.mask

@@ -97,6 +97,8 @@ def test_detect_paint_undo_measure_export(make_napari_viewer, qtbot, skin, tmp_p
     _click(qtbot, dock, dock.measure_button)
     assert dock.error.value == "", dock.error.value
     assert dock.export_button.enabled
+    # a fractal dimension meaningless for this map is not shown as a number; the note says why
+    assert "D_cube_counting not reported" in dock.notes.value and dock.notes.native.isVisible()
 
     direct = measure(skin.height_mm.astype(np.float32), pixel_size_mm=PX, labels=edited,
                      rois=[ROI(shapes.data[0], kind="rectangle", name="roi1")],
@@ -104,11 +106,14 @@ def test_detect_paint_undo_measure_export(make_napari_viewer, qtbot, skin, tmp_p
     headers, rows = _roi_table(dock)
     assert headers == ["group", "parameter", "unit", "roi1"]
     roi1 = direct.roi("roi1")
-    for name in ("Sa", "Sq", "Sdr", "wrinkle_count", "wrinkle_total_length"):
+    # shown in the units a researcher reads: heights µm, volumes µm³/mm², lengths mm, areas mm², 1/cm²
+    for name, factor, shown in (("Sa", 1e3, "µm"), ("Sq", 1e3, "µm"), ("Sdr", 1, "%"), ("Vvv", 1e9, "µm³/mm²"),
+                                ("wrinkle_count", 1, "1"), ("wrinkle_total_length", 1, "mm"),
+                                ("wrinkle_density", 1, "1/cm²"), ("area", 1, "mm²")):
         group, _, unit, value = rows[name]
-        assert unit == roi1.units[name] and group == roi1.groups[name]
-        assert float(value) == pytest.approx(roi1[name], rel=1e-4)
-    assert rows["Sa"][2] == "mm" and 0.005 < float(rows["Sa"][3]) < 0.2  # skin Sa is tens of µm
+        assert unit == shown and group == roi1.groups[name]
+        assert float(value) == pytest.approx(roi1[name] * factor, rel=1e-4)
+    assert 5 < float(rows["Sa"][3]) < 200  # skin Sa is tens of µm
     assert roi1["wrinkle_count"] == 4  # the 3 detected + the hand-drawn one
 
     features = labels.features
@@ -121,13 +126,17 @@ def test_detect_paint_undo_measure_export(make_napari_viewer, qtbot, skin, tmp_p
     assert drawn["length_mm"] == pytest.approx(extent_mm, abs=2 * PX)  # length along the stroke's skeleton
     assert dock.wrinkle_table.rowCount() == 4
     wheaders = [dock.wrinkle_table.horizontalHeaderItem(c).text() for c in range(dock.wrinkle_table.columnCount())]
-    assert "length_mm (mm)" in wheaders and "volume_mm3 (mm³)" in wheaders
+    assert {"length (mm)", "volume (mm³)", "mean depth (µm)", "max depth (µm)"} <= set(wheaders)
+    assert not [h for h in wheaders if "_mm" in h]  # no header repeats its unit (``length_mm (mm)``)
+    col = wheaders.index("max depth (µm)")
+    row = next(r for r in range(4) if dock.wrinkle_table.item(r, 0).text() == str(new_label))
+    assert float(dock.wrinkle_table.item(row, col).text()) == pytest.approx(1e3 * drawn["max_depth_mm"], rel=1e-4)
 
     written = dock.export(tmp_path / "study.csv")
     assert set(written) == {"csv", "json", "wrinkles"} and all(p.exists() for p in written.values())
     with open(written["csv"], newline="") as fh:
         sa = next(r for r in csv.DictReader(fh) if r["parameter"] == "Sa" and r["roi"] == "roi1")
-    assert float(sa["value"]) == pytest.approx(roi1["Sa"]) and sa["unit"] == "mm"
+    assert float(sa["value"]) == pytest.approx(1e3 * roi1["Sa"]) and sa["unit"] == "µm"
     doc = json.loads(written["json"].read_text())
     np.testing.assert_allclose(doc["rois"][0]["vertices_mm"], shapes.data[0] * PX)
     assert doc["wrinkles"]["n"] == 4 and doc["source"] == "height green"
@@ -189,7 +198,14 @@ def test_bad_input_shows_clear_errors(make_napari_viewer, qtbot, skin):
     dock.rois.value = small
     dock.cutoff.value = 8.0  # mm, the ROI is 6 mm wide
     _click(qtbot, dock, dock.measure_button)
-    assert "larger than ROI" in dock.error.value and dock.status.value == "failed"
+    # in the dock's words: its λc field, no library field name (cutoff_mm is a detection parameter), no class
+    assert dock.error.value.startswith("λc = 8 mm is larger than ROI 'roi1'"), dock.error.value
+    assert "cutoff_mm" not in dock.error.value and "Error" not in dock.error.value
+    assert dock.status.value == "failed"
+    dock.short_cutoff.value = 9.0
+    dock.measure()
+    assert dock.error.value == "λs = 9 mm must be smaller than λc = 8 mm"
+    dock.short_cutoff.value = 0.0
 
     dock.cutoff.value = 0.0
     wrong = viewer.add_labels(np.zeros((10, 10), np.int32), name="other labels")
@@ -198,7 +214,12 @@ def test_bad_input_shows_clear_errors(make_napari_viewer, qtbot, skin):
     assert "has shape (10, 10)" in dock.error.value
     dock.param_widgets["sigmas_mm"].value = "0.1, x"
     dock.detect()
-    assert "sigmas_mm" in dock.error.value
+    assert dock.error.value.startswith("ridge filter scales σ (mm): expected comma-separated numbers")
+    dock.param_widgets["sigmas_mm"].value = "0.12, 0.2"
+    dock.param_widgets["hysteresis_fraction"].value = 0.0
+    dock.detect()
+    assert '"keep shallower parts down to (× minimum depth)"' in dock.error.value, dock.error.value
+    assert "hysteresis_fraction" not in dock.error.value
 
 
 def test_reconstructed_sample_feeds_both_docks(make_napari_viewer, qtbot, tmp_path):
@@ -269,3 +290,54 @@ def test_choices_come_from_the_registries_and_defaults_from_the_settings(make_na
     assert dock.measurement_settings() == MeasurementSettings(segmentation_params=dock.segmentation_params())
     dock.membership.value = "overlap"
     assert dock.measurement_settings().membership == "overlap"
+
+
+def _visible_rows(table) -> float:
+    return table.viewport().height() / table.verticalHeader().defaultSectionSize()
+
+
+@pytest.mark.parametrize("screen, rows", [((1920, 1080), 12), ((1366, 768), 6)])
+def test_dock_fits_the_screen_and_the_results_get_the_space(make_napari_viewer, qtbot, skin, screen, rows):
+    """Issue 16: the dock fits 1920 × 1080 and 1366 × 768 (napari's menu and status bars included), the raw
+    detection parameters are folded away with labels and unit tooltips, the results table shows ≥ N rows."""
+    from qtpy.QtWidgets import QApplication
+
+    viewer = make_napari_viewer(show=True)
+    _add_height(viewer, skin.height_mm)
+    dock = _dock(viewer)
+    window = viewer.window._qt_window
+    window.showNormal()
+    window.resize(*screen)
+    _click(qtbot, dock, dock.measure_button)
+    assert dock.error.value == "" and dock.roi_table.rowCount() > 30
+    QApplication.processEvents()
+    qtbot.wait(50)
+    usable = screen[1] - window.menuBar().height() - window.statusBar().height()
+    wrapper = dock.parentWidget()  # napari's QtViewerDockWidget (with its title bar)
+    assert wrapper.minimumSizeHint().height() <= usable and dock.minimumSizeHint().height() <= usable
+    assert window.height() == screen[1] and wrapper.height() <= usable  # the window did not grow past the screen
+    assert _visible_rows(dock.roi_table) >= rows
+    # the 14 raw segmentation parameters: collapsed, labelled in words, unit in every tooltip
+    params = dock.sections["parameters"]
+    assert not params.isExpanded() and dock.sections["measure"].isExpanded()
+    assert dock.param_widgets["depth_threshold_mm"].label == "minimum wrinkle depth (mm)"
+    assert all("Unit:" in w.tooltip for w in dock.param_widgets.values())
+    assert not [w.label for w in dock.param_widgets.values() if "_" in w.label]
+
+
+def test_default_height_is_the_corrected_or_the_recommended_channel(make_napari_viewer, skin):
+    viewer = make_napari_viewer()
+    layers = {ch: _add_height(viewer, skin.height_mm, name=f"height {ch}") for ch in ("red", "green", "blue")}
+    for ch, layer in layers.items():
+        layer.metadata = {**layer.metadata, "skinps_channel": ch}
+        layer.visible = ch == "red"  # only the last-added red one visible: not what the dock should measure
+    dock = _dock(viewer)
+    assert dock.height.value is layers["blue"]  # interreflection.recommend: blue > green > white > red
+    # a corrected height (the Interreflection dock's layer) is preferred as soon as it appears
+    corrected = viewer.add_image(skin.height_mm.astype(np.float32), name="height corrected (segmentation)",
+                                 scale=(PX, PX), metadata={"skinps_kind": "height", "skinps_channel": "corrected",
+                                                           "pixel_size_mm": PX})
+    assert dock.height.value is corrected
+    dock.height.value = layers["green"]  # the user's pick stays
+    _add_height(viewer, skin.height_mm, name="another")
+    assert dock.height.value is layers["green"]

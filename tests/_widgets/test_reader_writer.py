@@ -28,6 +28,10 @@ def test_viewer_open_reads_layers_with_mm_scale(make_napari_viewer, sphere_file,
     mask = viewer.layers["TEST-01 mask"]
     assert type(mask).__name__ == "Labels" and tuple(mask.scale) == pytest.approx((0.1, 0.1))
     np.testing.assert_array_equal(mask.data > 0, sphere_acq.mask)
+    # physical units on every axis (issue 16 item 8), so the viewer's world is in mm
+    for layer in viewer.layers:
+        assert {str(u) for u in layer.units} == {"millimeter"}, layer.name
+    assert {str(u) for u in viewer.layers.extent.units} == {"millimeter"}
 
 
 def test_reader_declines_what_it_cannot_read(tmp_path):

@@ -57,9 +57,12 @@ def test_dock_reconstructs_the_sphere(make_napari_viewer, qtbot, sphere_file, sp
         resid = (h[valid] - h[valid].mean()) - (height_mm[valid] - height_mm[valid].mean())
         assert np.sqrt(np.mean(resid**2)) < 0.05  # mm, on a 2.9 mm high hemisphere
     assert "height blue" not in viewer.layers
+    assert "surface" not in viewer.layers  # shown in 3D only (it would stretch the light slider in 2D)
+    viewer.dims.ndisplay = 3
     surface = viewer.layers["surface"]
-    assert type(surface).__name__ == "Surface" and not np.isnan(surface.vertices).any()
+    assert type(surface).__name__ == "Surface" and not np.isnan(surface.vertices).any() and surface.visible
     assert len(surface.vertices) == np.isfinite(viewer.layers["height green"].data).sum()
+    viewer.dims.ndisplay = 2
 
     # a second run replaces the data of the same layers instead of adding new ones
     n_layers = len(viewer.layers)
@@ -71,6 +74,7 @@ def test_dock_reconstructs_the_sphere(make_napari_viewer, qtbot, sphere_file, sp
     assert dock.reconstruction.parameters["ps_method"] == "robust"  # the combo reaches the pipeline
     assert len(viewer.layers) == n_layers
     assert viewer.layers["height red"].data is not old
+    assert "waited" in dock.results.value and dock.timings["wall"] >= dock.timings["worker"] > 0
 
     qtbot.wait(100)
     shot = viewer.screenshot(canvas_only=False, flash=False)
@@ -176,6 +180,14 @@ def test_3d_view_opens_and_closes_with_the_viewer(make_napari_viewer, qtbot, sph
     qtbot.waitUntil(window.isVisible, timeout=5000)
     assert plotter.mesh.n_points == np.isfinite(viewer.layers["height green"].data).sum()
     assert nonblank(plotter.screenshot(return_img=True))
+    renderer = plotter.renderer  # the scale: an orientation widget and the bounding box with mm ticks
+    assert renderer.axes_widget is not None and renderer.axes_widget.GetEnabled()
+    bounds = renderer.cube_axes_actor
+    assert bounds is not None and bounds.GetVisibility()
+    assert bounds.x_title == "x (mm)" and bounds.z_title.startswith("z (mm)")
+    cols = np.nonzero(np.isfinite(viewer.layers["height green"].data).any(axis=0))[0]
+    lo, hi = bounds.GetBounds()[0:2]
+    assert hi - lo == pytest.approx((cols.max() - cols.min()) * PIXEL_SIZE_MM, rel=0.02)  # the sphere's width, mm
 
     viewer.close()
     qtbot.wait(50)
@@ -200,3 +212,66 @@ def test_3d_view_closes_when_the_dock_is_removed(make_napari_viewer, qtbot, sphe
     assert dock.windows3d.plotters == [] and plotter._closed
     dock.deleteLater()
     qtbot.wait(50)
+
+
+def _scale_bar_text(viewer) -> str:
+    """What napari's scale bar draws (its vispy text node)."""
+    overlay = viewer.canvas.overlays.scale_bar if hasattr(viewer, "canvas") else viewer.scale_bar
+    (visual,) = viewer.window._qt_viewer.canvas._viewer_overlay_to_visual[overlay]
+    return visual.node.text.text if overlay.visible else ""
+
+
+def test_sample_shows_the_relief_in_mm_and_the_surface_in_3d(make_napari_viewer, qtbot):
+    """The bundled forehead sample as a user gets it after Run (issue 16 items 3, 7, 8, 12)."""
+    from napari_skinps.synthetic.rendering import SkinSampleSettings, skin_surface_for
+
+    viewer = make_napari_viewer(show=True)
+    viewer.window._qt_window.resize(1920, 1080)
+    viewer.open_sample("napari-skinps", "skin_forehead")
+    dock = _dock(viewer)
+    acq = dock.acquisition.value
+    light_range = viewer.dims.range[0]
+    assert (light_range.start, light_range.stop) == (0, acq.n_lights - 1)
+    _run(qtbot, dock)
+    assert dock.error.value == "", dock.error.value
+    assert "mean angular error" in dock.results.value and "waited" in dock.results.value
+
+    # item 12: the light slider still runs over the lights only
+    assert viewer.dims.range[0] == light_range and "surface" not in viewer.layers
+    # item 7: the least biased channel (blue) is shown, as its form-removed relief on top
+    visible = {ly.name for ly in viewer.layers if ly.visible}
+    assert visible == {f"SYNTH-0001 {c}" for c in acq.channels} | {"albedo", "height blue", "relief blue"}
+    assert viewer.layers[-1].name == "relief blue"
+    relief = viewer.layers["relief blue"]
+    lo, hi = relief.contrast_limits
+    assert lo == -hi and 50 < hi < 300  # µm: the deepest wrinkles (up to 250 µm) saturate, not the form
+    assert relief.colormap.name == "coolwarm" and relief.metadata["unit"] == "µm"
+    truth = skin_surface_for(SkinSampleSettings())  # the renderer's own layers of the sample's surface
+    true_relief = 1e3 * (truth.microrelief_mm + truth.wrinkles_mm)  # µm, RMS 27 µm
+    true_relief -= true_relief.mean()
+    shown = relief.data - np.nanmean(relief.data)
+    # the pattern is the wrinkles' and lines' (measured r = 0.93), not the form's
+    assert np.corrcoef(shown.ravel(), true_relief.ravel())[0, 1] > 0.85
+    # its size too, less the channel's flattening by interreflection and subsurface scattering (thesis Ch. 4:
+    # the wrinkles of every channel are too shallow; measured 0.76 of the truth for blue on this sample)
+    rms = float(np.sqrt(np.nanmean(shown**2)))
+    assert 0.6 * np.std(true_relief) < rms < 1.1 * np.std(true_relief)
+    assert 1e3 * np.std(truth.form_mm) > 15 * rms  # the form (590 µm RMS) is gone
+    # item 8: every layer in mm, so the scale bar reads mm
+    for layer in viewer.layers:
+        assert {str(u) for u in layer.units} == {"millimeter"}, layer.name
+        assert tuple(layer.scale[-2:]) == pytest.approx((acq.pixel_size_mm,) * 2), layer.name
+    qtbot.wait(50)
+    assert _scale_bar_text(viewer).endswith("mm")
+
+    # item 3: 3D shows the surface alone, tilted, shaded; 2D gets its layers back
+    viewer.dims.ndisplay = 3
+    qtbot.wait(200)
+    assert [ly.name for ly in viewer.layers if ly.visible] == ["surface"]
+    assert viewer.layers["surface"].metadata["skinps_channel"] == "blue"
+    assert _scale_bar_text(viewer).endswith("mm")
+    shot = viewer.screenshot(canvas_only=True, flash=False)
+    assert nonblank(shot, min_colours=1000)
+    viewer.dims.ndisplay = 2
+    assert "surface" not in viewer.layers and {ly.name for ly in viewer.layers if ly.visible} == visible
+    assert viewer.dims.range[0] == light_range

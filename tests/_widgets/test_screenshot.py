@@ -45,13 +45,9 @@ def test_readme_screenshot(make_napari_viewer, qtbot, tmp_path, monkeypatch):
     qtbot.wait(100)
     assert nonblank(viewer.screenshot(canvas_only=False, flash=False))
 
-    for layer in viewer.layers:
-        layer.visible = layer.name == "surface"
-    viewer.layers.selection.active = viewer.layers["surface"]
-    viewer.dims.ndisplay = 3
-    camera = viewer.scene.camera if hasattr(viewer, "scene") else viewer.camera  # napari ≥ 0.9: scene.camera
-    camera.angles = (-30, 25, 0)
+    viewer.dims.ndisplay = 3  # the dock shows its Surface alone, tilted (viewer3d.Surface3D)
     qtbot.wait(200)
+    assert [ly.name for ly in viewer.layers if ly.visible] == ["surface"]
     shot = viewer.screenshot(canvas_only=False, flash=False)
     assert nonblank(shot, min_colours=1000)
     out = DOCS / "screenshot.png" if write_docs else tmp_path / "screenshot.png"

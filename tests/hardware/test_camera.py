@@ -93,6 +93,13 @@ def test_opencv_missing_device_is_a_clear_error():
         OpenCVCamera("/nonexistent/nope.avi").open()
 
 
+def test_opencv_video_name_that_is_not_utf8_is_refused_not_a_crash(tmp_path):
+    path = tmp_path / os.fsdecode(b"\xffv.avi")  # cv2.VideoCapture crashes (signal 11) on this name
+    path.write_bytes(b"x")
+    with pytest.raises(CameraError, match="not valid UTF-8; rename it"):
+        OpenCVCamera(str(path)).open()
+
+
 def test_opencv_reads_a_video_file_and_warns_that_exposure_is_not_settable(tmp_path):
     path = str(tmp_path / "clip.avi")
     writer = cv2.VideoWriter(path, cv2.VideoWriter_fourcc(*"MJPG"), 10, (32, 24))
@@ -310,7 +317,7 @@ EXPOSURES_US = {"red": 6000, "green": 8000, "blue": 10_000}
 
 @pytest.mark.parametrize(("settings", "bound", "added"),
                          [(LAMBERT, {"red": 1.0, "green": 1.0, "blue": 1.0}, 0.7),
-                          (SMALL, {"red": 3.6, "green": 3.0, "blue": 3.0}, 0.2)],
+                          (SMALL, {"red": 4.0, "green": 3.2, "blue": 2.5}, 0.2)],   # 3.72/2.92/2.21° (issue 13)
                          ids=["lambert+shadows", "all-effects"])
 def test_controller_driven_capture_reconstructs(settings, bound, added):
     """12 frames over a SimulatorServer → Acquisition → reconstruct(dct) → mean angular error per channel.

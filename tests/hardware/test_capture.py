@@ -362,3 +362,32 @@ def test_motor_required_without_an_analyser_fails_before_any_frame(tmp_path):
             rig.capture(plan, set_polariser=print, analyser="servo")
         assert rig.server.device.triggers == []
     assert list(tmp_path.iterdir()) == []
+
+
+@pytest.mark.parametrize("fault", ["reset", "reset_unannounced"])
+def test_a_device_reset_during_trigger_is_noticed_and_the_frame_retaken(tmp_path, fault):
+    """Issue 15 item 3: the device restarts when the 4th TRIGGER (LED 1 red) arrives; its retry runs with the
+    default 10 ms exposure and a trigger count back at 1. The whole state (exposure per colour, dies) is
+    re-established and verified, the wrong frame discarded and retaken: every frame is exact and every
+    frame's reported exposure is the commanded one."""
+    plan = CapturePlan()
+    with _rig() as rig:
+        rig.server.inject(fault, after=SETUP_REQUESTS + 3)
+        result = rig.capture(plan, output=tmp_path / "r")
+        _assert_frames_exact(rig, plan, result.acquisition, result.frames)
+        assert rig.server.device.resets >= 2 and rig.camera.pending == 0  # the connect's reset and the fault's
+        red = [t.exposure_us for t in rig.server.device.triggers if t.colour == "red"]
+    assert plan.exposures_us["red"] != 10_000 and red.count(10_000) <= 1  # the one default exposure: discarded
+    assert [f.exposure_us for f in result.frames] == [plan.exposures_us[f.colour] for f in result.frames]
+    assert any("LED 1 red" in w and ("restarted" in w or "trigger count" in w or "exposure" in w)
+               for w in result.warnings), result.warnings
+    assert capture_info(result.acquisition)["complete"] is True
+
+
+def test_a_reset_that_keeps_coming_back_fails_into_the_incomplete_file(tmp_path):
+    with _rig() as rig:
+        rig.server.inject("reset_unannounced", count=None, after=SETUP_REQUESTS + 3)
+        with pytest.raises(CaptureError, match="3 of 12 frames taken") as ei:
+            rig.capture(CapturePlan(), output=tmp_path / "r")
+        assert not (tmp_path / "r.skinps.tif").exists()
+        assert capture_info(read_capture(ei.value.incomplete_path, allow_incomplete=True))["frames_taken"] == 3

@@ -595,3 +595,25 @@ def test_firmware_and_simulator_answer_pol_alike(analyser_firmware, firmware_bin
     assert ("POL=1" in ident.args) == fitted
     assert "POL=CROSS" in decode_frame(firmware[6]).args if fitted else \
         [decode_frame(r).args[:2] for r in firmware[2:6]] == [("8", "NOPOL")] * 4
+
+
+# -- a device restart (brown-out, watchdog) with the link kept: issue 15 item 3 ----------------------------------
+def test_a_restart_during_a_command_restores_and_verifies_the_state_before_the_resend(controller, server):
+    for colour, us in EXPOSURES_US.items():
+        controller.set_exposure(colour, us)
+    controller.set_led(2, "green", True)
+    server.inject("reset")  # the TRIGGER arrives, the device restarts (defaults) and says EVT BOOT
+    result = controller.trigger()
+    device = server.device
+    assert controller.restart_count == 1 and controller.recoveries == controller.reconnect_count + 1
+    assert (result.colour, result.exposure_us, result.count) == ("green", 2500, 1)  # not the default 10 ms
+    assert device.exposures_us == {**device.exposures_us, **EXPOSURES_US} and device.lit == {(2, "green")}
+    assert [t.exposure_us for t in device.triggers] == [2500]  # the restart's lost request never exposed
+
+
+def test_a_restore_the_device_does_not_take_is_an_error(controller, server, monkeypatch):
+    controller.set_exposure("red", 3000)
+    monkeypatch.setitem(server.device._handlers, "EXPOSE", lambda frame: list(frame.args))  # ACKs, ignores
+    server.device.reset()  # unannounced: the host learns it only from a reply
+    with pytest.raises(ControllerError, match=r"state not re-established .*red exposure 10000 µs \(commanded 3000\)"):
+        controller.restore_state()

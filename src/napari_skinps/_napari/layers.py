@@ -4,25 +4,24 @@ Public objects
 --------------
 LayerDataTuple         ``(data, kwargs, layer_type)``, what napari readers return and ``Layer.create`` takes.
 acquisition_layers     one ``(K, H, W)`` image layer per channel, the mask as labels, the ground truth.
-reconstruction_layers  albedo (RGB or grey), normals (RGB) and height per channel, a Surface mesh of the height.
-height_surface         ``(vertices, faces, values)`` of a height map: grid triangulation, NaN pixels left out.
+reconstruction_layers  albedo (RGB or grey), normals (RGB) and height per channel, the relief of the main one.
+reconstruction_surface the Surface mesh of the main channel's height (shown in 3D only; see :mod:`.surface`).
+layer_scale_units      ``(scale, units)`` of a layer: mm per pixel and ``"mm"`` when the pixel size is known.
 normals_to_rgb         ``(n + 1) / 2`` display image of a normal map.
 albedo_to_rgb          red, green, blue albedos on one common scale in [0, 1].
-main_channel           the channel shown by default (grey, else green, white, red, blue).
-auto_z_exaggeration    a 1-2-5 height factor that makes microrelief visible in 3D.
+main_channel           the channel shown by default: :func:`~napari_skinps.interreflection.recommend.recommended_channel`.
+height_surface, auto_z_exaggeration   re-exported from :mod:`.surface`.
 LayerError             bad data for a layer (a ``ValueError``).
 METADATA keys          ``ACQUISITION_KEY``, ``KIND_KEY``, ``CHANNEL_KEY``, ``GROUP_KEY``, ``RECONSTRUCTION_KEY``.
 
 Conventions
 -----------
-Physical sizes go in ``scale`` (mm when the pixel size is known, else 1 per pixel); the unit is in
-``metadata["unit"]``. napari draws rows downward, which is how the images were taken; the y-up frame of the
-project only matters for the normal and gradient values, which are left untouched.
-
-The Surface mesh has vertices ``(z, row · px, col · px)``: napari's first axis is the depth axis of the 3D
-camera, so the default 3D view looks straight down on the surface like the 2D view, and the relief appears
-when the camera is tilted. ``z`` is multiplied by ``z_exaggeration`` (recorded in the layer metadata), because
-skin microrelief is a few tenths of a mm over a patch of centimetres.
+Physical sizes go in ``scale`` (mm when the pixel size is known, else 1 per pixel) and in napari's layer
+``units`` (``"mm"``, else ``"pixel"``), so the scale bar reads mm; the unit of the values is in
+``metadata["unit"]``. napari needs one unit dimensionality per world axis across all layers (else it drops
+units altogether, and in 3D every displayed axis must be a length), so the light axis of ``(K, H, W)`` stacks
+carries ``"mm"`` too, with a scale of 1 per light. napari draws rows downward, which is how the images were
+taken; the y-up frame of the project only matters for the normal and gradient values, left untouched.
 """
 
 from __future__ import annotations
@@ -33,6 +32,7 @@ import numpy as np
 
 from ..acquisition import GREY_WEIGHTS
 from ..errors import SkinpsError
+from .surface import auto_z_exaggeration, height_surface
 
 __all__ = [
     "ACQUISITION_KEY",
@@ -46,10 +46,12 @@ __all__ = [
     "albedo_to_rgb",
     "auto_z_exaggeration",
     "height_surface",
+    "layer_scale_units",
     "main_channel",
     "normals_to_rgb",
     "rgb_to_normals",
     "reconstruction_layers",
+    "reconstruction_surface",
 ]
 
 LayerDataTuple = tuple[Any, dict, str]
@@ -73,8 +75,6 @@ RECONSTRUCTION_KEY = "skinps_reconstruction"
 
 CHANNEL_COLORMAPS = {"red": "red", "green": "green", "blue": "blue", "white": "gray", "grey": "gray"}
 HEIGHT_COLORMAP = "viridis"
-#: order of preference for the channel shown by default.
-MAIN_CHANNEL_ORDER = ("grey", "green", "white", "red", "blue")
 _RGB = ("red", "green", "blue")
 
 
@@ -95,9 +95,19 @@ def _limits(a: np.ndarray, lo: float = 0.5, hi: float = 99.5) -> tuple[float, fl
     return vmin, vmax
 
 
-def _scale2(pixel_size_mm: float | None) -> tuple[float, float]:
+def layer_scale_units(pixel_size_mm: float | None, ndim: int = 2) -> tuple[tuple, tuple]:
+    """``(scale, units)`` of an ``ndim``-D layer whose last two axes are image rows and columns.
+
+    The image axes get the pixel size (1 without one); leading axes (lights) a scale of 1. Every axis is in
+    ``"mm"`` when the pixel size is known, else in ``"pixel"`` (see the module's conventions).
+    """
     px = float(pixel_size_mm) if pixel_size_mm else 1.0
-    return px, px
+    unit = "mm" if pixel_size_mm else "pixel"
+    return (1.0,) * (ndim - 2) + (px, px), (unit,) * ndim
+
+
+def _scale2(pixel_size_mm: float | None) -> tuple[float, float]:
+    return layer_scale_units(pixel_size_mm, 2)[0]
 
 
 def _unit(pixel_size_mm: float | None) -> str:
@@ -105,11 +115,14 @@ def _unit(pixel_size_mm: float | None) -> str:
 
 
 def main_channel(channels) -> str:
-    """The channel to show by default: the first of ``MAIN_CHANNEL_ORDER`` present in ``channels``."""
+    """The channel shown (and meshed) by default: the least biased one present (see
+    :func:`~napari_skinps.interreflection.recommend.recommended_channel`)."""
+    from ..interreflection.recommend import recommended_channel
+
     channels = tuple(channels)
     if not channels:
         raise LayerError("main_channel: no channels given")
-    return next((c for c in MAIN_CHANNEL_ORDER if c in channels), channels[0])
+    return recommended_channel(channels)[0]
 
 
 def normals_to_rgb(normals: np.ndarray, mask: np.ndarray | None = None) -> np.ndarray:
@@ -208,80 +221,6 @@ def _grey_to_unit(albedo: np.ndarray, mask: np.ndarray | None, percentile: float
     return a
 
 
-def height_surface(height: np.ndarray, *, pixel_size_mm: float | None = None, max_vertices: int = 250_000,
-                   z_exaggeration: float = 1.0, values: np.ndarray | None = None,
-                   colors: np.ndarray | None = None):
-    """Triangle mesh of a height map on its pixel grid, for napari's Surface layer.
-
-    Parameters
-    ----------
-    height : (H, W) ndarray
-        Height, NaN where unknown; in mm when ``pixel_size_mm`` is given, else in pixels.
-    pixel_size_mm : float, optional
-        Pixel side in mm; lateral vertex coordinates are ``row · px`` and ``col · px``.
-    max_vertices : int
-        The grid is subsampled by the smallest integer step that keeps ≤ ``max_vertices`` grid points.
-    z_exaggeration : float
-        Factor applied to the height of the vertices.
-    values : (H, W) ndarray, optional
-        Value per pixel (e.g. albedo); default the height.
-    colors : (H, W, 3) ndarray, optional
-        RGB in [0, 1] per pixel, returned per vertex.
-
-    Returns
-    -------
-    vertices : (N, 3) float32 ndarray
-        ``(z · z_exaggeration, row · px, col · px)``; no NaN (unknown pixels are left out).
-    faces : (M, 3) int32 ndarray
-        Two triangles per grid cell, kept when their three corners are known; counter-clockwise seen from
-        +z, so the face normals point toward the camera.
-    vertex_values : (N,) float32 ndarray
-    vertex_colors : (N, 3) float32 ndarray or None
-    step : int
-        Grid subsampling step.
-    """
-    height = np.asarray(height, dtype=np.float32)
-    if height.ndim != 2:
-        raise LayerError(f"height must be (H, W), got shape {height.shape}")
-    if max_vertices < 4:
-        raise LayerError(f"max_vertices = {max_vertices} must be ≥ 4")
-    h, w = height.shape
-    step = max(1, int(np.ceil(np.sqrt(h * w / max_vertices))))
-    while len(range(0, h, step)) * len(range(0, w, step)) > max_vertices:
-        step += 1
-    sub = height[::step, ::step]
-    valid = np.isfinite(sub)
-    index = np.full(sub.shape, -1, dtype=np.int64)
-    index[valid] = np.arange(int(valid.sum()))
-    rows, cols = np.nonzero(valid)
-    px = float(pixel_size_mm) if pixel_size_mm else 1.0
-    vertices = np.column_stack([sub[valid] * float(z_exaggeration), rows * (step * px),
-                                cols * (step * px)]).astype(np.float32)
-    a, b = index[:-1, :-1], index[1:, :-1]  # (i, j), (i+1, j)
-    c, d = index[:-1, 1:], index[1:, 1:]  # (i, j+1), (i+1, j+1)
-    tris = np.concatenate([np.stack([a, b, c], -1).reshape(-1, 3), np.stack([b, d, c], -1).reshape(-1, 3)])
-    faces = tris[np.all(tris >= 0, axis=1)].astype(np.int32)
-    vals = sub if values is None else np.asarray(values, dtype=np.float32)[::step, ::step]
-    vertex_values = np.nan_to_num(vals[valid].astype(np.float32))
-    vertex_colors = None
-    if colors is not None:
-        vertex_colors = np.clip(np.asarray(colors, dtype=np.float32)[::step, ::step][valid], 0.0, 1.0)
-    return vertices, faces, vertex_values, vertex_colors, step
-
-
-def auto_z_exaggeration(height: np.ndarray, extent: float) -> float:
-    """A 1-2-5 factor that makes the height range about a tenth of the lateral extent (never below 1)."""
-    finite = height[np.isfinite(height)]
-    if finite.size == 0:
-        return 1.0
-    ptp = float(np.percentile(finite, 99.5) - np.percentile(finite, 0.5))
-    if ptp <= 0 or ptp >= 0.1 * extent:
-        return 1.0
-    raw = 0.1 * extent / ptp
-    decade = 10.0 ** np.floor(np.log10(raw))
-    return float(max(1.0, max(m * decade for m in (1, 2, 5) if m * decade <= raw)))
-
-
 # --------------------------------------------------------------------------------------------- acquisition
 def acquisition_layers(acq, *, name: str | None = None) -> list[LayerDataTuple]:
     """Layers that show an acquisition.
@@ -303,16 +242,17 @@ def acquisition_layers(acq, *, name: str | None = None) -> list[LayerDataTuple]:
     prefix = name or acq.metadata.subject_id or "acquisition"
     px = acq.pixel_size_mm
     s2 = _scale2(px)
+    u2, u3 = layer_scale_units(px, 2)[1], layer_scale_units(px, 3)[1]
     common = {"pixel_size_mm": px, "unit": _unit(px), GROUP_KEY: prefix}
     out: list[LayerDataTuple] = []
     for ch in acq.channels:
         stack = acq.raw_stack(ch)
         meta = {ACQUISITION_KEY: acq, KIND_KEY: "acquisition", CHANNEL_KEY: ch, **common}
-        out.append((stack, {"name": f"{prefix} {ch}", "scale": (1.0, *s2), "colormap": CHANNEL_COLORMAPS[ch],
+        out.append((stack, {"name": f"{prefix} {ch}", "scale": (1.0, *s2), "units": u3, "colormap": CHANNEL_COLORMAPS[ch],
                             "blending": "additive", "contrast_limits": _limits(stack, 0.0, 99.9),
                             "metadata": meta}, "image"))
     if acq.mask is not None:
-        out.append((acq.mask.astype(np.uint8), {"name": f"{prefix} mask", "scale": s2, "opacity": 0.25,
+        out.append((acq.mask.astype(np.uint8), {"name": f"{prefix} mask", "scale": s2, "units": u2, "opacity": 0.25,
                                                 "visible": False,
                                                 "metadata": {KIND_KEY: "mask", ACQUISITION_KEY: acq, **common}},
                     "labels"))
@@ -321,11 +261,11 @@ def acquisition_layers(acq, *, name: str | None = None) -> list[LayerDataTuple]:
         height = np.array(gt.height_mm, dtype=np.float32)
         if gt.mask is not None:
             height[~gt.mask] = np.nan
-        out.append((height, {"name": f"{prefix} true height", "scale": s2, "colormap": HEIGHT_COLORMAP,
+        out.append((height, {"name": f"{prefix} true height", "scale": s2, "units": u2, "colormap": HEIGHT_COLORMAP,
                              "contrast_limits": _limits(height, 1, 99), "visible": False,
                              "metadata": {KIND_KEY: "true_height", **common}}, "image"))
     if gt is not None and gt.normals is not None:
-        out.append((normals_to_rgb(gt.normals, gt.mask), {"name": f"{prefix} true normals", "scale": s2,
+        out.append((normals_to_rgb(gt.normals, gt.mask), {"name": f"{prefix} true normals", "scale": s2, "units": u2,
                                                           "rgb": True, "visible": False,
                                                           "metadata": {KIND_KEY: "true_normals", **common}},
                     "image"))
@@ -333,19 +273,17 @@ def acquisition_layers(acq, *, name: str | None = None) -> list[LayerDataTuple]:
 
 
 # --------------------------------------------------------------------------------------------- reconstruction
-def reconstruction_layers(rec, *, main: str | None = None, max_vertices: int = 250_000,
-                          z_exaggeration: float | None = None) -> list[LayerDataTuple]:
-    """Layers that show a reconstruction.
+def reconstruction_layers(rec, *, main: str | None = None, part: str | None = None) -> list[LayerDataTuple]:
+    """Layers that show a reconstruction (2D; the Surface is :func:`reconstruction_surface`).
 
     Parameters
     ----------
     rec : Reconstruction
     main : str, optional
-        Channel shown by default and meshed as the Surface; default :func:`main_channel`.
-    max_vertices : int
-        Upper bound on the Surface's vertex count (the grid is subsampled).
-    z_exaggeration : float, optional
-        Height factor of the Surface; default a 1-2-5 value making the relief ≈ 1/10 of the patch width.
+        Channel shown by default (its height and relief visible); default :func:`main_channel`.
+    part : {None, "shown", "hidden"}
+        Only the visible layers (albedo, the main height, the relief) or only the hidden ones, computed alone
+        (a dock draws the first while the second are computed); ``None``: all, in the order below.
 
     Returns
     -------
@@ -353,66 +291,78 @@ def reconstruction_layers(rec, *, main: str | None = None, max_vertices: int = 2
         ``"albedo"``   (H, W, 3) RGB in [0, 1] when red, green and blue were reconstructed, else the main
                        channel's (H, W) albedo in [0, 1], grey colormap;
         ``"normals <channel>"``  (H, W, 3) RGB ``(n + 1) / 2``, black outside the mask;
-        ``"height <channel>"``   (H, W) float32, NaN outside the mask, ``scale=(px, px)``, metadata with the
-                                 channel, ``unit`` and ``pixel_size_mm``;
-        ``"surface"``  (vertices, faces, values) of the main channel's height, coloured by the albedo,
-                       translated along z so its lowest point is at 0 (see below); hidden (it is for 3D).
-    Only the albedo and the main channel's height are visible.
-
-    Notes
-    -----
-    napari aligns layers on their trailing axes, so the Surface's z axis shares the first world axis with the
-    light axis of the acquisition stacks (``(K, H, W)``). Translating the surface to ``z ≥ 0`` keeps that
-    slider starting at light 0; in 2D the slider may extend past ``K - 1`` by the relief height.
+        ``"height <channel>"``   (H, W) float32 in the height unit (mm), NaN outside the mask, percentile
+                                 contrast, metadata with the channel, ``unit`` and ``pixel_size_mm``;
+        ``"relief <main>"``      the main channel's height with its form removed, in µm, on symmetric limits
+                                 and a diverging colormap (:func:`.relief.relief_layer`), last (on top).
+    All with ``scale = (px, px)`` and ``units = ("mm", "mm")`` (``"pixel"`` without a pixel size). Visible:
+    the albedo, the main channel's height and its relief.
     """
+    from .relief import relief_layer
+
     channels = rec.channels
     if not channels:
         raise LayerError("reconstruction has no channel results")
     main = main or main_channel(channels)
     if main not in channels:
         raise LayerError(f"main channel {main!r} was not reconstructed; choose one of {channels}")
+    if part not in (None, "shown", "hidden"):
+        raise LayerError(f"part must be None, 'shown' or 'hidden', got {part!r}")
     px = rec.pixel_size_mm
-    s2 = _scale2(px)
-    mask = np.any([rec[c].mask for c in channels], axis=0)
+    s2, u2 = layer_scale_units(px, 2)
     base = {"pixel_size_mm": px, "unit": rec[main].height_unit}
+    common = {"scale": s2, "units": u2}
+    shown, hidden = part in (None, "shown"), part in (None, "hidden")
     out: list[LayerDataTuple] = []
-
-    if all(c in channels for c in _RGB):
+    if shown and all(c in channels for c in _RGB):
+        mask = np.any([rec[c].mask for c in channels], axis=0)
         albedo = albedo_to_rgb({c: rec[c].albedo for c in _RGB}, mask)
-        out.append((albedo, {"name": "albedo", "scale": s2, "rgb": True, "contrast_limits": (0.0, 1.0),
+        out.append((albedo, {"name": "albedo", **common, "rgb": True, "contrast_limits": (0.0, 1.0),
                              "metadata": {KIND_KEY: "albedo", CHANNEL_KEY: "rgb", **base}}, "image"))
-        colors = albedo
-        grey = albedo @ np.array([GREY_WEIGHTS[c] for c in _RGB], dtype=np.float32)
-    else:
-        grey = _grey_to_unit(rec[main].albedo, rec[main].mask)
-        out.append((grey, {"name": "albedo", "scale": s2, "colormap": "gray", "contrast_limits": (0.0, 1.0),
-                           "metadata": {KIND_KEY: "albedo", CHANNEL_KEY: main, **base}}, "image"))
-        colors = None
-
-    for ch in channels:
+    elif shown:
+        out.append((_grey_to_unit(rec[main].albedo, rec[main].mask),
+                    {"name": "albedo", **common, "colormap": "gray", "contrast_limits": (0.0, 1.0),
+                     "metadata": {KIND_KEY: "albedo", CHANNEL_KEY: main, **base}}, "image"))
+    for ch in channels if hidden else ():
         res = rec[ch]
         out.append((normals_to_rgb(res.normals, res.mask),
-                    {"name": f"normals {ch}", "scale": s2, "rgb": True, "visible": False,
+                    {"name": f"normals {ch}", **common, "rgb": True, "contrast_limits": (0.0, 1.0),
+                     "visible": False,
                      "metadata": {KIND_KEY: "normals", CHANNEL_KEY: ch, RECONSTRUCTION_KEY: rec, **base}}, "image"))
     for ch in channels:
+        if not (shown if ch == main else hidden):
+            continue
         res = rec[ch]
         height = np.asarray(res.height, dtype=np.float32)
-        out.append((height, {"name": f"height {ch}", "scale": s2, "colormap": HEIGHT_COLORMAP,
+        out.append((height, {"name": f"height {ch}", **common, "colormap": HEIGHT_COLORMAP,
                              "contrast_limits": _limits(height, 1, 99), "visible": ch == main,
                              "metadata": {KIND_KEY: "height", CHANNEL_KEY: ch, "unit": res.height_unit,
                                           "pixel_size_mm": px}}, "image"))
-
-    height = np.asarray(rec[main].height, dtype=np.float32)
-    extent = max(height.shape) * s2[0]
-    zx = auto_z_exaggeration(height, extent) if z_exaggeration is None else float(z_exaggeration)
-    vertices, faces, values, vcolors, step = height_surface(
-        height, pixel_size_mm=px, max_vertices=max_vertices, z_exaggeration=zx, values=grey, colors=colors)
-    z_min = float(vertices[:, 0].min()) if len(vertices) else 0.0
-    kwargs = {"name": "surface", "colormap": "gray", "contrast_limits": (0.0, 1.0), "shading": "smooth",
-              "translate": (-z_min, 0.0, 0.0), "visible": False,
-              "metadata": {KIND_KEY: "surface", CHANNEL_KEY: main, "z_exaggeration": zx, "grid_step": step,
-                           **base}}
-    if vcolors is not None:
-        kwargs["vertex_colors"] = vcolors
-    out.append(((vertices, faces, values), kwargs, "surface"))
+    if shown:
+        out.append(relief_layer(rec[main].height, pixel_size_mm=px, channel=main,
+                                metadata={"unit": rec[main].height_unit}))
     return out
+
+
+def reconstruction_surface(rec, *, main: str | None = None, albedo: np.ndarray | None = None,
+                           max_vertices: int = 250_000, z_exaggeration: float | None = None) -> LayerDataTuple:
+    """The ``"surface"`` layer of the ``main`` channel's height (:func:`.surface.surface_layer`).
+
+    ``albedo`` is the data of the ``"albedo"`` layer (RGB → vertex colours, grey → values); default computed
+    here as :func:`reconstruction_layers` does.
+    """
+    from .surface import surface_layer
+
+    main = main or main_channel(rec.channels)
+    if albedo is None:
+        if all(c in rec.channels for c in _RGB):
+            mask = np.any([rec[c].mask for c in rec.channels], axis=0)
+            albedo = albedo_to_rgb({c: rec[c].albedo for c in _RGB}, mask)
+        else:
+            albedo = _grey_to_unit(rec[main].albedo, rec[main].mask)
+    albedo = np.asarray(albedo, dtype=np.float32)
+    if albedo.ndim == 3:
+        grey = albedo @ np.array([GREY_WEIGHTS[c] for c in _RGB], dtype=np.float32)
+        return surface_layer(rec, main, colors=albedo, values=grey, max_vertices=max_vertices,
+                             z_exaggeration=z_exaggeration)
+    return surface_layer(rec, main, values=albedo, max_vertices=max_vertices, z_exaggeration=z_exaggeration)

@@ -21,11 +21,12 @@ Shared parts
     _layer_update      add_or_update_layers: replace same-named layers instead of duplicating them
     _coords            pixel coordinates across layers, a layer's pixel size from its scale
     _plot_base         a matplotlib figure in a dock that follows napari's theme
+    _measurement_parts the Wrinkles & roughness dock's detection-parameter fields, error wording, result tables
     _jobs              the Reconstruction dock's worker bodies (Qt-free)
     _capture_jobs      the Capture dock's worker bodies (Qt-free)
     _calibration_jobs  the Calibration dock's worker bodies (Qt-free)
     _interreflection_jobs  the Interreflection correction dock's worker bodies (Qt-free)
     _calibration_inputs, _calibration_lights, _calibration_rig, _calibration_scale   rows of the Calibration dock
-    viewer3d           the PyVista 3D window
+    viewer3d           the PyVista 3D window; Surface3D: the Surface layer in napari's 3D mode only
     launch             open napari on an acquisition with the Reconstruction dock (``skinps view``)
 """

@@ -2,7 +2,8 @@
 
 Public objects
 --------------
-reconstruct_job  reconstruct, build the layer-data tuples, evaluate against ground truth.
+reconstruct_steps  the dock's worker: reconstruct, build the layers and yield them, then evaluate (generator).
+reconstruct_job  the same in one call: ``(reconstruction, layer_data, errors)``.
 load_job         read an acquisition and build its layer-data tuples.
 Cancelled        raised by a :func:`cancellable` progress callback once cancellation was asked for.
 cancellable      wrap a progress callback so the work stops at its next progress report.
@@ -10,10 +11,15 @@ cancellable      wrap a progress callback so the work stops at its next progress
 
 from __future__ import annotations
 
+import time
+
 from ..errors import SkinpsError
 from .._napari.layers import acquisition_layers
 
-__all__ = ["Cancelled", "cancellable", "load_job", "reconstruct_job"]
+__all__ = ["Cancelled", "cancellable", "load_job", "reconstruct_job", "reconstruct_steps"]
+
+#: seconds the evaluation waits for the dock to say the layers are drawn (a closed dock never says so).
+SHOWN_TIMEOUT_S = 30.0
 
 
 class Cancelled(SkinpsError):
@@ -36,27 +42,52 @@ def cancellable(progress, cancel_event):
     return report
 
 
-def reconstruct_job(acq, settings, *, progress=None):
-    """Everything the dock runs off the GUI thread (Qt-free): reconstruct, build the layers, evaluate.
+def reconstruct_steps(acq, settings, *, progress=None, shown=None):
+    """The Reconstruction dock's worker body (Qt-free generator): layers first, the ground-truth errors after.
 
     ``settings`` is a :class:`~napari_skinps.reconstruction.pipeline.ReconstructionSettings`, the object
     ``skinps reconstruct`` builds from its options.
 
-    Returns ``(reconstruction, layer_data, errors)``; ``errors`` is :func:`~napari_skinps.reconstruction.pipeline.evaluate`'s
-    dict, or ``{"_failed": message}`` when the evaluation raised (the reconstruction is still shown).
+    Yields ``(reconstruction, layer_data, surface, timings)`` twice: first the visible 2D layers
+    (:func:`~napari_skinps._napari.layers.reconstruction_layers` ``part="shown"``), the Surface tuple (shown in 3D
+    only) and ``{"reconstruction": s, "worker": s}`` (the pipeline's own total and this job's time up to that
+    yield); then the hidden layers (``surface`` and ``timings`` None), computed while the first are drawn. Then,
+    once ``shown`` (a ``threading.Event``, set by the dock when the layers are drawn, so the evaluation does not
+    compete with the drawing) is set or after :data:`SHOWN_TIMEOUT_S`, it evaluates and returns
+    :func:`~napari_skinps.reconstruction.pipeline.evaluate`'s dict, or ``{"_failed": message}`` when the
+    evaluation raised (the reconstruction is still shown).
     """
-    from .._napari.layers import reconstruction_layers
+    from .._napari.layers import reconstruction_layers, reconstruction_surface
     from ..reconstruction.pipeline import evaluate, reconstruct
 
+    t0 = time.perf_counter()
     rec = reconstruct(acq, settings, progress=progress)
     if progress is not None:
         progress("preparing layers", 1.0)
-    layer_data = reconstruction_layers(rec)
+    layer_data = reconstruction_layers(rec, part="shown")
+    surface = reconstruction_surface(rec, albedo=layer_data[0][0])
+    yield rec, layer_data, surface, {"reconstruction": rec.timings_s.get("total", 0.0),
+                                     "worker": time.perf_counter() - t0}
+    yield rec, reconstruction_layers(rec, part="hidden"), None, None
+    if shown is not None:
+        shown.wait(SHOWN_TIMEOUT_S)
     try:
-        errors = evaluate(rec)
+        return evaluate(rec)
     except Exception as exc:  # noqa: BLE001 (an evaluation problem must not hide the result)
-        errors = {"_failed": f"evaluation against ground truth failed: {exc}"}
-    return rec, layer_data, errors
+        return {"_failed": f"evaluation against ground truth failed: {exc}"}
+
+
+def reconstruct_job(acq, settings, *, progress=None):
+    """:func:`reconstruct_steps` in one call: ``(reconstruction, shown + hidden layers + [surface], errors)``."""
+    steps = reconstruct_steps(acq, settings, progress=progress)
+    rec, layer_data, surface, _ = next(steps)
+    _, hidden, _, _ = next(steps)
+    errors = {}
+    try:
+        next(steps)
+    except StopIteration as done:  # the generator's return value
+        errors = done.value
+    return rec, [*layer_data, *hidden, surface], errors
 
 
 def load_job(path):

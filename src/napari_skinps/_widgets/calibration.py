@@ -10,7 +10,12 @@ the fit, the spheres, the flat field and the checkerboard run in a thread worker
 The chart's four corners live in a Points layer ("chart corners": top-left (dark skin), top-right, bottom-right,
 bottom-left of the patch grid): "Detect chart" fills it; or "Sample patches" creates it empty for four clicks
 and, with four points, samples the patches. The sampled areas are drawn in a Shapes layer ("chart patches", with
-the chart image's scale) whenever the points change; press "Sample patches" again after moving them.
+the chart image's scale) whenever the points change; press "Sample patches" again after moving them. The ΔE
+table stays hidden until a fit fills it.
+
+The calibration file defaults to ``calibration.json`` beside the chart image (the folder of the file its layer
+was opened from, else of an acquisition file chosen for a step, else the working folder) and follows the chart
+image until the user edits the path.
 """
 
 from __future__ import annotations
@@ -18,7 +23,8 @@ from __future__ import annotations
 from pathlib import Path
 
 import numpy as np
-from magicgui.widgets import CheckBox, ComboBox, Container, FloatSpinBox, Label, LineEdit, ProgressBar, PushButton
+from magicgui.widgets import CheckBox, ComboBox, Container, FileEdit, FloatSpinBox, Label, LineEdit, ProgressBar
+from magicgui.widgets import PushButton
 from qtpy.QtWidgets import QTableWidget, QTableWidgetItem, QTabWidget, QVBoxLayout, QWidget
 
 from ..calibration.colour_checker import PATCH_NAMES, patch_polygons, patch_statistics
@@ -38,6 +44,8 @@ __all__ = ["CalibrationWidget"]
 
 CORNERS_LAYER, PATCHES_LAYER, CORRECTED_SUFFIX = "chart corners", "chart patches", " (colour-corrected)"
 STRONGEST = "strongest"  # reference-channel choice: ExposureSettings.reference_channel None
+NO_FIT = "ΔE2000 per patch (before → after the correction) appears here after step 2"
+CALIBRATION_NAME = "calibration.json"
 
 
 class CalibrationWidget(WorkerDockMixin, QWidget):
@@ -51,8 +59,8 @@ class CalibrationWidget(WorkerDockMixin, QWidget):
 
         self.image = ComboBox(label="chart image", choices=self._image_choices, nullable=True,
                               tooltip="an RGB image layer of the ColorChecker 24 (linear camera values)")
-        self.detect_button = PushButton(text="1. Detect chart")
-        self.sample_button = PushButton(text="1. Sample patches at the 4 corner points",
+        self.detect_button = PushButton(text="1a. Detect chart")
+        self.sample_button = PushButton(text="1b. or sample patches at 4 corner points you click",
                                         tooltip=f"click the corners into the '{CORNERS_LAYER}' Points layer: "
                                                 "dark skin's corner first, then clockwise")
         chart, exposure = ChartSettings(), ExposureSettings()
@@ -68,7 +76,8 @@ class CalibrationWidget(WorkerDockMixin, QWidget):
         self.table = QTableWidget(len(PATCH_NAMES), 3)
         self.table.setHorizontalHeaderLabels(["patch", "ΔE00 before", "ΔE00 after"])
         self.table.setMinimumHeight(220)
-        self.delta_e = Label(value="")
+        self.table.setVisible(False)  # no empty rows before a fit
+        self.delta_e = Label(value=NO_FIT)
         self.exposure_ms = [FloatSpinBox(label=f"{c} exposure (ms)", value=t, min=0.001, max=1e5, step=0.5)
                             for c, t in zip(DEFAULT_CHANNELS, exposure.exposure_ms)]
         self.reference = ComboBox(label="reference channel", choices=[STRONGEST, *DEFAULT_CHANNELS],
@@ -76,7 +85,9 @@ class CalibrationWidget(WorkerDockMixin, QWidget):
                                   tooltip="the channel that keeps its exposure")
         self.balance_button = PushButton(text="3. Balance exposures (neutral row)")
         self.exposures = Label(value="")
-        self.path = LineEdit(label="calibration file", value=str(Path.cwd() / "calibration.json"))
+        self.path = FileEdit(label="calibration file", mode="w", filter="*.json", value=self._default_path(),
+                             tooltip="where 'Save' writes; default: calibration.json beside the chart image")
+        self._auto_path = str(self.path.value)
         self.device = LineEdit(label="device", value="")
         self.save_button = PushButton(text="8. Save (updates the file)")
         self.progress = ProgressBar(min=0, max=100, value=0)
@@ -114,6 +125,9 @@ class CalibrationWidget(WorkerDockMixin, QWidget):
         self.fit_button.changed.connect(self.fit)
         self.balance_button.changed.connect(self.balance)
         self.save_button.changed.connect(self.save)
+        self.image.changed.connect(self._follow_inputs)
+        for inp in (self.lights.chrome, self.lights.matte, self.rig.white):
+            inp.file.changed.connect(self._follow_inputs)
         self._layer_events = (napari_viewer.layers.events.inserted, napari_viewer.layers.events.removed)
         for ev in self._layer_events:
             ev.connect(self._refresh)
@@ -128,6 +142,7 @@ class CalibrationWidget(WorkerDockMixin, QWidget):
 
     def _refresh(self, *_):
         self.image.reset_choices()
+        self._follow_inputs()
         for part in (self.rig, self.lights, self.scale):
             part.reset_choices()
         if CORNERS_LAYER in self.viewer.layers:  # also a corners layer the user added: follow its edits
@@ -138,6 +153,26 @@ class CalibrationWidget(WorkerDockMixin, QWidget):
         if self.image.value is None and layers:
             self.image.value = layers[0]
         self._update_enabled()
+
+    def _default_path(self) -> Path:
+        """calibration.json beside the chart image's file, else beside an acquisition file of a step, else here."""
+        layers = [self.image.value] if getattr(self, "image", None) is not None else []
+        for layer in layers:
+            src = getattr(getattr(layer, "source", None), "path", None)
+            if src:
+                return Path(src).parent / CALIBRATION_NAME
+        inputs = (self.lights.chrome, self.lights.matte, self.rig.white) if hasattr(self, "lights") else ()
+        for inp in inputs:
+            f = inp.file.value
+            if f is not None and str(f) not in ("", ".") and Path(f).is_file():
+                return Path(f).parent / CALIBRATION_NAME
+        return Path.cwd() / CALIBRATION_NAME
+
+    def _follow_inputs(self, *_):
+        """Move the default file beside the inputs, unless the user typed a path of their own."""
+        if str(self.path.value) == self._auto_path:
+            self.path.value = self._default_path()
+            self._auto_path = str(self.path.value)
 
     def _teardown(self, *_):
         for ev in self._layer_events:
@@ -174,6 +209,7 @@ class CalibrationWidget(WorkerDockMixin, QWidget):
     def _add_corners_layer(self, data):
         img = self.image.value
         return self.viewer.add_points(data, name=CORNERS_LAYER, scale=img.scale[-2:], translate=img.translate[-2:],
+                                      units=img.units[-2:],
                                       size=max(img.data.shape[:2]) / 40, face_color="yellow")
 
     def _draw_patches(self, *_):
@@ -190,7 +226,8 @@ class CalibrationWidget(WorkerDockMixin, QWidget):
             self.viewer.layers[PATCHES_LAYER].data = list(polys)
         else:
             self.viewer.add_shapes(list(polys), shape_type="polygon", name=PATCHES_LAYER, scale=img.scale[-2:],
-                                   translate=img.translate[-2:], edge_color="cyan", face_color="transparent",
+                                   units=img.units[-2:], translate=img.translate[-2:], edge_color="cyan",
+                                   face_color="transparent",
                                    edge_width=max(img.data.shape[:2]) / 300)
         self._update_enabled()
 
@@ -265,6 +302,8 @@ class CalibrationWidget(WorkerDockMixin, QWidget):
         for i, (name, before, after) in enumerate(self.chart.delta_e_table()):
             for j, text in enumerate((name, f"{before:.2f}", f"{after:.2f}")):
                 self.table.setItem(i, j, QTableWidgetItem(text))
+        self.table.resizeColumnsToContents()
+        self.table.setVisible(True)
         img = self.image.value
         # the corrected image stays linear (as the chart image) and is displayed like it: same contrast and gamma
         display = {"contrast_limits": tuple(img.contrast_limits), "gamma": img.gamma}

@@ -4,6 +4,11 @@ A thin view over :mod:`._capture_jobs` (``hardware.rig.open_rig``, ``hardware.se
 ``_napari.layers.acquisition_layers``), each run in a napari thread worker (:class:`._worker.WorkerDockMixin`) so the UI
 never freezes. The captured
 acquisition is added as layers carrying it in their metadata, so the Reconstruction dock lists it.
+
+The progress bar counts frames taken (the capture reports before each frame how many are done; the status says
+"k of n frames taken"); after an abort or a fault it stays at the frames taken, which are kept in the
+incomplete file. The simulated rig's image size is the library's (``hardware.camera_sim.DEFAULT_SIM_SETTINGS``,
+as ``skinps capture --simulate``).
 """
 
 from __future__ import annotations
@@ -48,7 +53,9 @@ class CaptureWidget(WorkerDockMixin, QWidget):
         self.rig = None  #: the open :class:`~napari_skinps.hardware.rig.Rig`
         self.result = None  #: the last :class:`~napari_skinps.hardware.capture_records.CaptureResult`
         self.worker = self.preview_worker = None  # the connect/capture worker (WorkerDockMixin), the preview
-        self.sim_settings = None  #: ``SkinSampleSettings`` of the simulated rig (None: the default patch)
+        self.sim_settings = None  #: ``SkinSampleSettings`` of the simulated rig (None: the library's default)
+        self._n_frames, self._stopped_at = 0, None  # the running capture's frames; the bar's value after a stop
+        self._latest = None  # the newest (message, fraction) the capture reported (set in the worker thread)
         self._abort, self._proceed, self._stop_preview = threading.Event(), threading.Event(), threading.Event()
         self._after_preview = None  # what to run once the preview worker has stopped (a capture)
         self._relay = _Relay()
@@ -222,6 +229,7 @@ class CaptureWidget(WorkerDockMixin, QWidget):
             self.error.value = str(exc)
             return
         self._abort.clear()
+        self._n_frames, self._stopped_at, self._latest = plan.n_frames, None, None
         set_polariser = operator_polariser(self._relay.polariser.emit, self._proceed, self._abort,
                                            camera=self.rig.camera)  # not called when the controller has a motor
         worker = create_worker(capture_job, self.rig, plan, output=Path(output), abort=self._abort,
@@ -243,6 +251,7 @@ class CaptureWidget(WorkerDockMixin, QWidget):
         self._proceed.set()
 
     def _report(self, message: str, fraction: float) -> None:  # called in the worker thread
+        self._latest = (message, float(fraction))  # the slot shows the newest report, not a queued stale one
         try:
             self._relay.progress.emit(message, float(fraction))
         except RuntimeError:  # the dock was closed meanwhile
@@ -258,14 +267,25 @@ class CaptureWidget(WorkerDockMixin, QWidget):
     # ----------------------------------------------------------------------------- workers
     def _on_progress(self, message: str, fraction: float) -> None:
         self.progress.max = 100  # the capture reports its fraction (WorkerDockMixin starts with a busy bar)
-        self.status.value = message
-        self.progress.value = int(round(100 * min(max(fraction, 0.0), 1.0)))
+        message, fraction = self._latest or (message, fraction)  # a busy GUI thread gets the signals late
+        n = self._n_frames
+        taken = int(round(min(max(fraction, 0.0), 1.0) * n))  # reported before each frame: frames done so far
+        self.status.value = f"{message} ({taken} of {n} frames taken)"
+        self.progress.value = int(round(100 * taken / n))
 
     def _on_error(self, exc: Exception) -> None:
         self.continue_button.visible = False
         text = str(exc) if isinstance(exc, (SkinpsError, ValueError, OSError)) else f"{type(exc).__name__}: {exc}"
         self.error.value = text
         self.status.value = "aborted" if "aborted" in text else "failed"
+        if self._n_frames:  # the bar stays at the frames taken (kept in the incomplete file), not 100 %
+            self._stopped_at = int(round(100 * len(getattr(exc, "frames", ())) / self._n_frames))
+
+    def _on_finished(self) -> None:
+        super()._on_finished()
+        if self._stopped_at is not None:
+            self.progress.value = self._stopped_at
+            self._stopped_at = None
 
     def _update_enabled(self) -> None:
         busy, connected = self.worker is not None, self.rig is not None

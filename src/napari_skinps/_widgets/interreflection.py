@@ -3,8 +3,12 @@
 The input is a reconstruction result with red, green and blue: one the Reconstruction dock made (its normals
 layers carry it, layer metadata ``RECONSTRUCTION_KEY``) or a ``skinps reconstruct`` output folder. The chosen
 method runs in a thread worker (:func:`._interreflection_jobs.correction_job`, Qt-free); it adds ``height
-corrected (<method>)`` and ``difference (corrected − red)`` layers with the pixel size as scale, and plots a
-before/after profile across the wrinkle the correction deepened most. For the segmentation method, *Calibrate w*
+corrected (<method>)``, ``difference <method> (corrected − red)`` and ``profile line (<method>)`` layers (one set
+per method, so methods can be compared) with the pixel size as scale, plots the before/after profile along that
+line, across the wrinkle the correction deepened most, and states the change in mm² and µm
+(:func:`._interreflection_jobs.change_summary`). The segmentation method's *wrinkles* are named: "automatic"
+(segment the red height) or a labels layer, by default the last one painted by hand, else the newest wrinkle
+labels layer (:meth:`InterreflectionWidget.default_labels`). For the segmentation method, *Calibrate w*
 chooses the weight that best matches a reference height layer (another device's, on its own grid: registered
 first), see :mod:`napari_skinps.interreflection.weight_calibration`. *Save…* writes the output folder ``skinps
 correct`` writes. Choices come from the registries, defaults from the settings records.
@@ -17,13 +21,16 @@ from pathlib import Path
 import numpy as np
 from magicgui.widgets import CheckBox, ComboBox, Container, FloatSpinBox, Label, ProgressBar, PushButton
 
+from weakref import WeakSet
+
 from .._napari.layers import KIND_KEY, RECONSTRUCTION_KEY
+from ..errors import SkinpsError
 from ..interreflection.correction import CORRECTION_METHODS, SegmentationParams
 from ..interreflection.gradient_spread import OPTIMISED_CG_ITERATIONS, SPREAD_PATHS, GradientSpreadParams
 from ..interreflection.workflow import CorrectionSettings, WeightReference, assumption_warning
 from ..reconstruction.pipeline import INTEGRATOR_CHOICES
 from ._coords import pixel_size_of
-from ._interreflection_jobs import calibration_job, correction_job
+from ._interreflection_jobs import CHANGE_THRESHOLD_UM, calibration_job, change_summary, correction_job
 from ._layer_update import OWNER_KEY, add_or_update_layers
 from ._plot_base import PlotDock
 from ._worker import WorkerDockMixin, disconnect_quietly
@@ -31,6 +38,8 @@ from ._worker import WorkerDockMixin, disconnect_quietly
 __all__ = ["InterreflectionWidget"]
 
 _SPREAD, _SEG = GradientSpreadParams(), SegmentationParams()
+#: The *wrinkles* choice that segments the red height automatically (the other choices are labels layers).
+AUTOMATIC = "automatic"
 
 
 def _reconstructions(viewer) -> list[tuple[str, object, object]]:
@@ -57,12 +66,16 @@ class InterreflectionWidget(WorkerDockMixin, PlotDock):
         self.calibration = None     #: the last WeightCalibration
         self._folders: list[Path] = []  # reconstruction folders opened here
         self._owner = None              # the acquisition (layer owner) of the running correction
+        self._painted = WeakSet()       # labels layers painted by hand since they were added
+        self._watched = WeakSet()       # labels layers whose paint event is connected
+        self._labels_chosen = False     # the user picked the wrinkles; keep their choice
+        self._labels_used = ""          # what the running correction's wrinkles are (for the summary)
         self.source = ComboBox(label="reconstruction", choices=self._source_choices, nullable=True,
                                tooltip="a red/green/blue reconstruction: from the Reconstruction dock or a folder")
         self.open_button = PushButton(text="Open reconstruction folder…")
-        self.method = ComboBox(label="method", choices=sorted(CORRECTION_METHODS), value=CorrectionSettings.method)
+        self.method = ComboBox(label="method", choices=sorted(CORRECTION_METHODS), value=CorrectionSettings().method)
         self.integrator = ComboBox(label="integrator", choices=INTEGRATOR_CHOICES,
-                                   value=CorrectionSettings.integrator,
+                                   value=CorrectionSettings().integrator,
                                    tooltip="auto: masked least squares (lsq) on a partial mask, else dct")
         self.path = ComboBox(label="path", choices=SPREAD_PATHS, value=_SPREAD.path,
                              tooltip="search curve in gradient space (thesis Fig. 4.13)")
@@ -76,8 +89,10 @@ class InterreflectionWidget(WorkerDockMixin, PlotDock):
         self.optimise = CheckBox(text="optimise t (integrability term, slower)", value=_SPREAD.cg_maxiter > 0,
                                  tooltip=f"off: t = t0 everywhere (default); on: {OPTIMISED_CG_ITERATIONS} CG "
                                          "iterations of the curl energy")
-        self.labels = ComboBox(label="wrinkle labels", choices=self._labels_choices, nullable=True,
-                               tooltip="labels layer (non-zero = wrinkle); empty: automatic segmentation")
+        self.labels = ComboBox(label="wrinkles", choices=self._labels_choices,
+                               tooltip="where the segmentation method corrects: 'automatic' segments the red "
+                                       "height; a labels layer (non-zero = wrinkle) uses your pixels. Default: "
+                                       "the labels layer you painted last, else the newest wrinkle labels")
         self.growth = FloatSpinBox(label="mask growth γ", value=_SEG.mask_growth, min=0.0, max=5.0, step=0.25,
                                    tooltip="grow each wrinkle by γ × its half-width (0 = segmented pixels only)")
         self.weight = FloatSpinBox(label="weight w (green/blue)", value=_SEG.weight, min=0.0, max=1.0, step=0.05,
@@ -106,6 +121,7 @@ class InterreflectionWidget(WorkerDockMixin, PlotDock):
         self.run_button.changed.connect(self.run)
         self.save_button.changed.connect(self.save)
         self.calibrate_button.changed.connect(self.calibrate)
+        self.labels.changed.connect(self._on_labels_chosen)
         for ev in (napari_viewer.layers.events.inserted, napari_viewer.layers.events.removed):
             ev.connect(self._refresh)
         self._refresh()
@@ -117,10 +133,44 @@ class InterreflectionWidget(WorkerDockMixin, PlotDock):
         return [(label, rec) for label, rec, _ in _reconstructions(self.viewer)] + \
                [(f"folder {p.name}", p) for p in self._folders]
 
-    def _labels_choices(self, _w=None):
+    def _labels_layers(self):
         from napari.layers import Labels
 
-        return [(ly.name, ly) for ly in self.viewer.layers if isinstance(ly, Labels)]
+        # an acquisition's mask is a Labels layer too, but no wrinkle
+        return [ly for ly in self.viewer.layers if isinstance(ly, Labels) and ly.metadata.get(KIND_KEY) != "mask"]
+
+    def _labels_choices(self, _w=None):
+        return [("automatic (segment the red height)", AUTOMATIC)] + [(ly.name, ly) for ly in self._labels_layers()]
+
+    def default_labels(self):
+        """The wrinkles used unless the user picks: the labels layer painted last, else the newest labels
+        layer, else automatic segmentation."""
+        layers = self._labels_layers()
+        painted = [ly for ly in layers if ly in self._painted]
+        return (painted or layers or [AUTOMATIC])[-1]
+
+    def _on_labels_chosen(self, *_):
+        if not getattr(self, "_setting_labels", False):
+            self._labels_chosen = True
+
+    def _watch_paint(self, layers):
+        for ly in layers:
+            if ly not in self._watched:
+                self._watched.add(ly)
+                ly.events.paint.connect(self._on_paint)  # (a bound method: napari keeps a weak reference)
+
+    def _on_paint(self, event):
+        layer = event.source
+        self._painted.add(layer)
+        if not self._labels_chosen:
+            self._set_labels(layer)
+
+    def _set_labels(self, value):
+        self._setting_labels = True
+        try:
+            self.labels.value = value
+        finally:
+            self._setting_labels = False
 
     def _image_choices(self, _w=None):
         from napari.layers import Image
@@ -130,19 +180,30 @@ class InterreflectionWidget(WorkerDockMixin, PlotDock):
 
     def _refresh(self, *_):
         chosen = self.source.value
-        for combo in (self.source, self.labels, self.reference):
+        for combo in (self.source, self.reference):
             combo.reset_choices()
+        labels_before = self.labels.value
+        self._setting_labels = True
+        try:
+            self.labels.reset_choices()
+        finally:
+            self._setting_labels = False
+        layers = self._labels_layers()
+        self._watch_paint(layers)
+        if self._labels_chosen and not isinstance(labels_before, str) and not any(ly is labels_before for ly in layers):
+            self._labels_chosen = False  # the picked layer is gone
+        if not self._labels_chosen:
+            self._set_labels(self.default_labels())
         values = [v for _, v in self._source_choices()]
         if values and not any(v is chosen for v in values):
             self.source.value = values[-1]  # the newest reconstruction
         self._update_enabled()
 
     def _on_method(self, *_):
-        spread = self.method.value == "gradient_spread"
-        for w in self._spread:
-            w.visible = spread
-        for w in self._seg:
-            w.visible = not spread
+        # the boxes of the two methods that have them; the other methods run with their defaults
+        for widgets, method in ((self._spread, "gradient_spread"), (self._seg, "segmentation")):
+            for w in widgets:
+                w.visible = self.method.value == method
 
     def _update_enabled(self):
         idle = self.worker is None
@@ -165,10 +226,12 @@ class InterreflectionWidget(WorkerDockMixin, PlotDock):
         self.source.reset_choices()
         self.source.value = path
 
-    def params(self) -> dict:
-        """The chosen method's parameters from the boxes."""
+    def params(self) -> dict | None:
+        """The chosen method's parameters from the boxes (None: a method without boxes, its defaults)."""
         if self.method.value == "segmentation":
             return {"mask_growth": self.growth.value, "weight": self.weight.value}
+        if self.method.value != "gradient_spread":
+            return None
         return {"path": self.path.value, "t0": self.t0.value, "t_bounds": (_SPREAD.t_bounds[0], self.t_max.value),
                 "closeness": self.closeness.value, "smoothness_mm": self.smooth.value,
                 "spread_cutoff_mm": self.cutoff.value,
@@ -185,8 +248,11 @@ class InterreflectionWidget(WorkerDockMixin, PlotDock):
             self._show_error("no red/green/blue reconstruction: reconstruct red, green and blue in the "
                              "Reconstruction dock, or open a skinps reconstruct output folder")
             return None
-        labels = self.labels.value.data if (self.labels.value is not None and
-                                            self.method.value == "segmentation") else None
+        chosen = self.labels.value if self.method.value == "segmentation" else None
+        automatic = chosen is None or isinstance(chosen, str)  # (the AUTOMATIC choice)
+        self._labels_used = "automatic segmentation of the red height" if automatic \
+            else f"labels {chosen.name!r}" + (" (painted by hand)" if chosen in self._painted else "")
+        labels = None if automatic else np.asarray(chosen.data)
         return src, labels
 
     # ------------------------------------------------------------------ run
@@ -268,12 +334,21 @@ class InterreflectionWidget(WorkerDockMixin, PlotDock):
         add_or_update_layers(self.viewer, layer_data, owner=self._owner)
         res = run.result
         warning = assumption_warning(run)
-        self.status.value = (f"{res.params['method']}: {int(res.wrinkle_mask.sum())} px changed, deepest change "
-                             f"{1e3 * float(np.nanmin(res.difference_mm)):.1f} µm; profile across the most "
-                             "corrected wrinkle" + "".join(f"; note: {n}" for n in run.notes))
+        method = res.params["method"]
+        wrinkles = f"; wrinkles: {self._labels_used}" if method == "segmentation" else ""
+        self.status.value = (f"{method}: {change_summary(run, CHANGE_THRESHOLD_UM).text()}{wrinkles}; the plot "
+                             f"follows the yellow line 'profile line ({method})' across the most corrected "
+                             "wrinkle" + "".join(f"; note: {n}" for n in run.notes))
         if warning:
             self._show_error(f"warning: {warning}")
         self.redraw()
+
+    def _on_error(self, exc: Exception) -> None:
+        if isinstance(exc, SkinpsError):  # a refusal: its message, without the class name
+            self._show_error(str(exc))
+            self.status.value = "failed"
+        else:
+            super()._on_error(exc)
 
     @property
     def result(self):
@@ -295,4 +370,6 @@ class InterreflectionWidget(WorkerDockMixin, PlotDock):
     def closeEvent(self, event):  # noqa: N802 (Qt API)
         for ev in (self.viewer.layers.events.inserted, self.viewer.layers.events.removed):
             disconnect_quietly(ev, self._refresh)
+        for ly in list(self._watched):
+            disconnect_quietly(ly.events.paint, self._on_paint)
         super().closeEvent(event)

@@ -24,64 +24,68 @@ import dataclasses
 from pathlib import Path
 
 import numpy as np
-from magicgui.widgets import (CheckBox, ComboBox, Container, FloatSpinBox, Label, LineEdit, ProgressBar,
-                              PushButton)
-from qtpy.QtWidgets import (QAbstractItemView, QFileDialog, QTableWidget, QTableWidgetItem, QTabWidget,
+from magicgui.widgets import CheckBox, ComboBox, Container, FloatSpinBox, Label, ProgressBar, PushButton
+from qtpy.QtCore import Qt
+from qtpy.QtWidgets import (QAbstractItemView, QFileDialog, QScrollArea, QSplitter, QTableWidget, QTabWidget,
                             QVBoxLayout, QWidget)
+from superqt import QCollapsible
 
 from ..errors import UsageError
 from .._napari.layers import ACQUISITION_KEY, CHANNEL_KEY, KIND_KEY
 from ..roi import roi_masks
 from ..roughness.measurement import FORM_CHOICES, MEMBERSHIP_RULES, MeasurementSettings
 from ..roughness.workflow import HeightSource, MeasurementOutputs, detect_wrinkles, run_measurement
-from ..wrinkles.segmentation import SEGMENTATION_METHODS, SegmentationError, SegmentationParams
+from ..wrinkles.segmentation import SEGMENTATION_METHODS, SegmentationParams
 from ._coords import pixel_size_of, shapes_rois, to_pixels
 from ._layer_update import OWNER_KEY, add_or_update_layers
+from ._measurement_parts import dock_wording, fill_roi_table, fill_wrinkle_table, param_widgets, read_params
 from ._worker import WorkerDockMixin, disconnect_quietly
 
 __all__ = ["MeasurementWidget"]
 
 #: layer metadata kind of the wrinkle Labels layer
 LABELS_KIND = "wrinkle_labels"
-
-
-#: what None means for the optional segmentation parameters (shown as "0 = …")
-_NONE_MEANS = {"smoothing_mm": "off", "ridge_threshold": "method default"}
+#: rows the results tables show at least (the 1366 × 768 minimum); the splitter gives them the rest
+TABLE_MIN_ROWS = 7
 
 
 def _kind(layer) -> str:
     return type(layer).__name__
 
 
-def _optional(f: dataclasses.Field) -> bool:
-    return f.default is None or "None" in str(f.type)
-
-
-def _field_docs(cls) -> dict[str, str]:
-    """``{name: description}`` of the numpydoc "Parameters" of a dataclass (docstring_parser, magicgui's own)."""
-    import docstring_parser
-
-    return {p.arg_name: " ".join((p.description or "").split())
-            for p in docstring_parser.parse(cls.__doc__ or "").params}
+def _section(title: str, widgets, *, expanded: bool = True) -> QCollapsible:
+    """A collapsible section (superqt, napari's own widget library) holding magicgui widgets."""
+    sec = QCollapsible(title)
+    sec.addWidget(Container(widgets=list(widgets)).native)
+    sec.expand(animate=False) if expanded else sec.collapse(animate=False)
+    return sec
 
 
 class MeasurementWidget(WorkerDockMixin, QWidget):
-    """Dock widget: wrinkle segmentation (editable labels) and per-ROI roughness / wrinkle measurement."""
+    """Dock widget: wrinkle segmentation (editable labels) and per-ROI roughness / wrinkle measurement.
+
+    Layout: the inputs in a scroll area (sections "Detect wrinkles", "Detection parameters" -- collapsed --,
+    "Measure") above the results tables, split by a draggable splitter that gives the tables the extra height,
+    so the dock fits 1366 × 768 and the tables show ≥ 6 rows there (≥ 12 at 1920 × 1080).
+    """
 
     def __init__(self, napari_viewer):
         super().__init__()
         self.viewer = napari_viewer
         self.report = None  #: the last :class:`~napari_skinps.roughness.measurement.MeasurementReport`
         self._source = None  # the HeightSource the last report was measured on
+        self._height_chosen = False  # the user picked a height: layer changes no longer re-choose it
 
         defaults = MeasurementSettings()
-        self.height = ComboBox(label="height", choices=self._height_choices, nullable=True)
+        self.height = ComboBox(label="height", choices=self._height_choices, nullable=True,
+                               tooltip="height layer measured (default: a corrected height, else the channel "
+                                       "least flattened by interreflection: blue > green > white > red)")
         self.method = ComboBox(label="method", choices=list(SEGMENTATION_METHODS),
                                value=defaults.segmentation if defaults.segmentation in SEGMENTATION_METHODS
                                else next(iter(SEGMENTATION_METHODS)),
                                tooltip="watershed: thesis §4.6.3 (Gaussian high-pass + watershed); sato / frangi "
                                        "/ meijering: scikit-image valley filters as well")
-        self.param_widgets = self._param_widgets()
+        self.param_widgets = param_widgets()
         self.seeds = ComboBox(label="seeds", choices=self._layer_choices("Points"), nullable=True,
                               tooltip="optional Points layer: only the wrinkles under the points are detected")
         self.rois = ComboBox(label="ROIs", choices=self._layer_choices("Shapes"), nullable=True,
@@ -89,16 +93,23 @@ class MeasurementWidget(WorkerDockMixin, QWidget):
                                      "the measurement areas (named by a 'name' feature); empty: the whole map")
         self.labels = ComboBox(label="wrinkle labels", choices=self._layer_choices("Labels"), nullable=True,
                                tooltip="Labels layer measured (edit it with napari's paint / erase tools)")
-        self.form = ComboBox(label="form removal", choices=list(FORM_CHOICES), value=defaults.form)
+        self.form = ComboBox(label="form removal", choices=list(FORM_CHOICES), value=defaults.form,
+                             tooltip="F-operator fitted per ROI and subtracted before the filters")
         self.short_cutoff = FloatSpinBox(label="λs (mm, 0 = off)", value=defaults.short_cutoff_mm or 0.0, min=0.0,
-                                         max=100.0, step=0.01)
+                                         max=100.0, step=0.01,
+                                         tooltip="S-filter: Gaussian low-pass removing wavelengths shorter than "
+                                                 "λs (noise), mm; 0 = none")
         self.cutoff = FloatSpinBox(label="λc (mm, 0 = off)", value=defaults.cutoff_mm or 0.0, min=0.0, max=1000.0,
-                                   step=0.1)
+                                   step=0.1,
+                                   tooltip=f"L-filter: Gaussian high-pass removing wavelengths longer than λc "
+                                           f"(form, waviness), mm; default {defaults.cutoff_mm:g} mm (ISO 4288 "
+                                           f"for skin, Ra 10–80 µm); at most the ROI's shorter side; 0 = none")
         self.fractal = CheckBox(text="fractal dimension", value=bool(defaults.fractal_methods))
         self.membership = ComboBox(label="wrinkle in ROI by", choices=sorted(MEMBERSHIP_RULES),
                                    value=defaults.membership,
-                                   tooltip="centroid: the wrinkle's centroid lies in the ROI; overlap: at least "
-                                           "half of its pixels do")
+                                   tooltip="which whole wrinkles an ROI counts: centroid -- the wrinkle's "
+                                           "centroid lies in it; overlap -- at least half of its pixels do "
+                                           "(lengths and volumes 'in ROI' are clipped to it either way)")
         self.detect_button = PushButton(text="Detect wrinkles")
         self.measure_button = PushButton(text="Measure")
         self.export_button = PushButton(text="Export CSV/JSON…", enabled=False)
@@ -106,72 +117,86 @@ class MeasurementWidget(WorkerDockMixin, QWidget):
         self.status = Label(value="")
         self.error = Label(value="")
         self.error.native.setStyleSheet("color: #e05050")
-        for label in (self.status, self.error):
+        self.notes = Label(value="")  # the report's warnings (numbers not reported, clipped ROIs): not errors
+        self.notes.native.setStyleSheet("color: #e0a040")
+        for label in (self.status, self.error, self.notes):
             label.native.setWordWrap(True)
-        params = Container(widgets=list(self.param_widgets.values()), label="parameters")
-        self._form = Container(widgets=[
-            self.height, Label(value="segmentation"), self.method, params, self.seeds, self.rois,
-            self.detect_button, Label(value="measurement"), self.labels, self.form, self.short_cutoff,
-            self.cutoff, self.fractal, self.membership, self.measure_button, self.export_button, self.progress,
-            self.status, self.error])
+
+        self.sections = {
+            "detect": _section("1. Detect wrinkles", [self.method, self.seeds, self.rois, self.detect_button]),
+            "parameters": _section("Detection parameters", self.param_widgets.values(), expanded=False),
+            "measure": _section("2. Measure", [self.labels, self.form, self.short_cutoff, self.cutoff,
+                                               self.fractal, self.membership]),
+        }
+        buttons = Container(widgets=[self.measure_button, self.export_button], layout="horizontal", labels=False)
+        buttons.margins = (0, 0, 0, 0)
+        inputs = QWidget()
+        col = QVBoxLayout(inputs)
+        col.setContentsMargins(0, 0, 0, 0)
+        col.addWidget(Container(widgets=[self.height]).native)
+        for sec in self.sections.values():
+            col.addWidget(sec)
+        col.addWidget(Container(widgets=[buttons, self.progress, self.status, self.error, self.notes],
+                                labels=False).native)
+        col.addStretch(1)
+        self.scroll = QScrollArea()
+        self.scroll.setWidget(inputs)
+        self.scroll.setWidgetResizable(True)
+        self.scroll.setHorizontalScrollBarPolicy(Qt.ScrollBarPolicy.ScrollBarAlwaysOff)
+        self.scroll.setMinimumHeight(160)
+
         self.roi_table = self._table()
         self.wrinkle_table = self._table()
         self.tabs = QTabWidget()
         self.tabs.addTab(self.roi_table, "ROI parameters")
         self.tabs.addTab(self.wrinkle_table, "wrinkles")
+        self.splitter = QSplitter(Qt.Orientation.Vertical)
+        self.splitter.addWidget(self.scroll)
+        self.splitter.addWidget(self.tabs)
+        self.splitter.setChildrenCollapsible(False)
+        self.splitter.setStretchFactor(0, 0)
+        self.splitter.setStretchFactor(1, 1)  # extra height goes to the results
         layout = QVBoxLayout(self)
-        layout.addWidget(self._form.native)
-        layout.addWidget(self.tabs, stretch=1)
+        layout.setContentsMargins(0, 0, 0, 0)
+        layout.addWidget(self.splitter)
 
         self.detect_button.changed.connect(self.detect)
         self.measure_button.changed.connect(self.measure)
         self.export_button.changed.connect(self._export_dialog)
+        self.height.changed.connect(self._on_height_picked)
         for ev in (napari_viewer.layers.events.inserted, napari_viewer.layers.events.removed):
             ev.connect(self._refresh_layers)
         self._refresh_layers()
 
     # ------------------------------------------------------------------ widgets
+    def showEvent(self, event):  # noqa: N802 (Qt API)
+        """First shown: the inputs get their height up to 55 % of the dock, the tables the rest (≥ 45 %)."""
+        super().showEvent(event)
+        total = self.splitter.height()
+        if not getattr(self, "_sized", False) and total > 0:
+            self._sized = True
+            top = min(self.scroll.widget().sizeHint().height() + 2, int(0.55 * total))
+            self.splitter.setSizes([top, total - top])
+
     @staticmethod
     def _table() -> QTableWidget:
         t = QTableWidget(0, 0)
         t.setEditTriggers(QAbstractItemView.EditTrigger.NoEditTriggers)
-        t.setMinimumHeight(150)
+        t.setMinimumHeight(t.horizontalHeader().sizeHint().height() + 2 * t.frameWidth()
+                           + TABLE_MIN_ROWS * t.verticalHeader().defaultSectionSize())
         return t
 
-    @staticmethod
-    def _param_widgets() -> dict:
-        """One input per :class:`SegmentationParams` field, defaults from the dataclass, tooltips from its
-        docstring. Optional fields (``float | None``) read 0 as None (e.g. no smoothing, the method's default
-        ridge threshold)."""
-        docs = _field_docs(SegmentationParams)
-        out = {}
-        for f in dataclasses.fields(SegmentationParams):
-            default, tip = f.default, docs.get(f.name, "")
-            if isinstance(default, tuple):
-                out[f.name] = LineEdit(label=f.name, value=", ".join(f"{v:g}" for v in default),
-                                       tooltip=f"{tip}\n(comma-separated)")
-                continue
-            label = f"{f.name} (0 = {_NONE_MEANS.get(f.name, 'default')})" if _optional(f) else f.name
-            w = FloatSpinBox(label=label, value=0.0 if default is None else float(default), min=0.0, max=1000.0,
-                             step=0.01, tooltip=tip)
-            w.native.setDecimals(3)
-            out[f.name] = w
-        return out
-
     def segmentation_params(self) -> SegmentationParams:
-        """The parameters as typed (raises ``SegmentationError`` on bad values)."""
-        optional = {f.name for f in dataclasses.fields(SegmentationParams) if _optional(f)}
-        kw = {}
-        for name, w in self.param_widgets.items():
-            if isinstance(w, LineEdit):
-                try:
-                    kw[name] = tuple(float(t) for t in w.value.replace(";", ",").split(",") if t.strip())
-                except ValueError:
-                    raise SegmentationError(f"{name}: expected comma-separated numbers in mm, "
-                                            f"got {w.value!r}") from None
-            else:
-                kw[name] = None if name in optional and w.value == 0 else float(w.value)
-        return SegmentationParams(**kw)
+        """The parameters as typed (raises ``SegmentationError`` naming the field by its label)."""
+        return read_params(self.param_widgets)
+
+    def _show_error(self, message: str) -> None:
+        self.error.value = dock_wording(message)
+
+    def _on_error(self, exc: Exception) -> None:
+        # the message alone, in the dock's words (napari's worker also posts a notification with the class)
+        self._show_error(str(exc))
+        self.status.value = "failed"
 
     # ------------------------------------------------------------------ layers
     def _height_choices(self, _widget=None):
@@ -184,13 +209,36 @@ class MeasurementWidget(WorkerDockMixin, QWidget):
             return [(ly.name, ly) for ly in self.viewer.layers if _kind(ly) == kind]
         return choices
 
+    def _recommended_height(self, heights):
+        """A corrected height when present, else the channel :func:`~napari_skinps.interreflection.recommend.
+        recommended_channel` names, else the first visible height."""
+        from ..interreflection.recommend import recommended_channel
+
+        by_channel = {}
+        for ly in heights:
+            by_channel.setdefault(ly.metadata.get(CHANNEL_KEY), ly)
+        if "corrected" in by_channel:
+            return by_channel["corrected"]
+        channels = [c for c in by_channel if c]
+        if channels:
+            return by_channel[recommended_channel(channels)[0]]
+        return ([ly for ly in heights if ly.visible] or heights)[0]
+
     def _refresh_layers(self, *_):
-        for combo in (self.height, self.seeds, self.rois, self.labels):
+        with self.height.changed.blocked():  # a layer event is not the user's pick
+            self.height.reset_choices()
+        for combo in (self.seeds, self.rois, self.labels):
             combo.reset_choices()
         heights = [ly for ly in self.height.choices if ly is not None]
-        if self.height.value is None and heights:
-            self.height.value = ([ly for ly in heights if ly.visible] or heights)[0]
+        if heights and (self.height.value is None or not self._height_chosen):
+            best = self._recommended_height(heights)
+            if best is not self.height.value:
+                with self.height.changed.blocked():
+                    self.height.value = best
         self._update_enabled()
+
+    def _on_height_picked(self, *_):
+        self._height_chosen = self.height.value is not None
 
     def _update_enabled(self):
         idle = self.worker is None
@@ -271,6 +319,8 @@ class MeasurementWidget(WorkerDockMixin, QWidget):
         """Measure the ROIs (or the whole map) with the current labels in a worker thread."""
         from napari.qt.threading import create_worker
 
+        self.notes.value = ""
+
         try:
             layer, source, rois = self._inputs()
             # the dock measures the Labels layer (detected, maybe edited), never re-detects: the report says
@@ -294,8 +344,8 @@ class MeasurementWidget(WorkerDockMixin, QWidget):
     def _on_measured(self, run, labels_layer) -> None:
         self.report, self._source = run.report, run.source
         report = run.report
-        self._fill_roi_table(report)
-        self._fill_wrinkle_table(report)
+        fill_roi_table(self.roi_table, report)
+        fill_wrinkle_table(self.wrinkle_table, report)
         if labels_layer is not None and labels_layer in self.viewer.layers:
             features = {"index": np.asarray(report.wrinkles["label"], dtype=np.int64)}
             features.update({k: np.asarray(v) for k, v in report.wrinkles.items() if k != "label"})
@@ -304,39 +354,7 @@ class MeasurementWidget(WorkerDockMixin, QWidget):
         self.status.value = (f"{len(report.rois)} ROI(s), {n_w} wrinkle(s)"
                              + ("" if labels_layer is not None else "; no wrinkle labels: Detect wrinkles first "
                                                                      "for wrinkle statistics"))
-        if report.warnings:
-            self.error.value = "\n".join(report.warnings)
-
-    def _fill_roi_table(self, report) -> None:
-        t = self.roi_table
-        first = report.rois[0]
-        names = list(first.values)
-        t.clear()
-        t.setColumnCount(3 + len(report.rois))
-        t.setHorizontalHeaderLabels(["group", "parameter", "unit", *[r.name for r in report.rois]])
-        t.setRowCount(len(names))
-        for i, name in enumerate(names):
-            cells = [first.groups[name], name, first.units[name],
-                     *[f"{r.values.get(name, float('nan')):.5g}" for r in report.rois]]
-            for j, text in enumerate(cells):
-                t.setItem(i, j, QTableWidgetItem(text))
-        t.resizeColumnsToContents()
-
-    def _fill_wrinkle_table(self, report) -> None:
-        t = self.wrinkle_table
-        cols = list(report.wrinkles)
-        n = len(report.wrinkles.get("label", ()))
-        t.clear()
-        t.setColumnCount(len(cols))
-        t.setHorizontalHeaderLabels([f"{c} ({u})" if (u := report.wrinkle_units.get(c, "")) not in ("", "1")
-                                     else c for c in cols])
-        t.setRowCount(n)
-        for i in range(n):
-            for j, c in enumerate(cols):
-                v = report.wrinkles[c][i]
-                text = f"{v:.5g}" if isinstance(v, (float, np.floating)) else str(v)
-                t.setItem(i, j, QTableWidgetItem(text))
-        t.resizeColumnsToContents()
+        self.notes.value = dock_wording("\n".join(report.warnings))
 
     # ------------------------------------------------------------------ export
     def _export_dialog(self, *_):

@@ -6,10 +6,13 @@ the Umov table, a Shapes layer of regions (rectangles or polygons, drawn over th
 read by :func:`._coords.shapes_rois` as in the other docks). "Separate" runs
 :func:`~napari_skinps.polarisation.workflow.run_polarisation` (separation, Umov table and fits) in a thread
 worker and adds ``specular <ch>``, ``diffuse <ch>`` and ``DOP <ch>`` (one plane per light) with the pixel size as
-scale. "Shape from specular" runs :func:`~napari_skinps.polarisation.workflow.specular_channel` with the chosen
-model, lobe (:data:`~napari_skinps.polarisation.workflow.LOBE_SOURCES`), lights and integrator, and adds
-``height specular (<model>) <ch>`` and ``normals specular <ch>``. Choices come from the registries, defaults from
-:class:`~napari_skinps.polarisation.workflow.PolarisationSettings`.
+scale; only the first channel's specular image (the surface's glints, where the relief shows) is left visible,
+the others are added hidden. The Umov table's columns fit their one-line cells; a Umov fit with R² below
+:data:`~napari_skinps.polarisation.workflow.UMOV_WEAK_R2` is shown in orange with the reason. "Shape from
+specular" runs :func:`~napari_skinps.polarisation.workflow.specular_channel` with the chosen model, lobe
+(:data:`~napari_skinps.polarisation.workflow.LOBE_SOURCES`), lights and integrator, and adds
+``height specular (<model>) <ch>`` and ``normals specular <ch>``. Choices come from the registries, defaults
+from :class:`~napari_skinps.polarisation.workflow.PolarisationSettings`.
 """
 
 from __future__ import annotations
@@ -23,8 +26,8 @@ from .._napari.layers import ACQUISITION_KEY, CHANNEL_KEY, GROUP_KEY, HEIGHT_COL
 from ..polarisation.separation import PolarisationError
 from ..polarisation.skin_specular import read_specular_table
 from ..polarisation.specular_shape import LIGHT_MODES, SPECULAR_MODELS
-from ..polarisation.workflow import (LOBE_SOURCES, PolarisationSettings, run_polarisation, specular_channel,
-                                     umov_summary)
+from ..polarisation.workflow import (LOBE_SOURCES, UMOV_WEAK_R2, PolarisationSettings, run_polarisation,
+                                     specular_channel, umov_summary)
 from ..reconstruction.integration import INTEGRATORS
 from ..roi import RoiError, roi_masks
 from ._coords import shapes_rois
@@ -51,11 +54,11 @@ def separation_layers(sep, translate=(0.0, 0.0)) -> list[tuple]:
         base = {CHANNEL_KEY: ch, "pixel_size_mm": ps}
         dop_top = float(np.nanpercentile(sep.dop[..., c], 99.5)) or 1.0
         out += [_image(sep.specular[..., c], f"specular {ch}", scale, translate, {KIND_KEY: "specular", **base},
-                       colormap="gray"),
+                       colormap="gray", visible=c == 0),  # one layer shown, not nine on top of each other
                 _image(sep.diffuse[..., c], f"diffuse {ch}", scale, translate, {KIND_KEY: "diffuse", **base},
-                       colormap="gray"),
+                       colormap="gray", visible=False),
                 _image(sep.dop[..., c], f"DOP {ch}", scale, translate, {KIND_KEY: "dop", **base}, colormap="magma",
-                       contrast_limits=(0.0, dop_top))]
+                       contrast_limits=(0.0, dop_top), visible=False)]
     return out
 
 
@@ -93,6 +96,8 @@ class PolarisationWidget(WorkerDockMixin, QWidget):
                              tooltip="each shape is one region of the Umov table; empty: the whole image")
         self.separate_button = PushButton(text="Separate (S, D, P) + Umov table")
         self.table = Table(value={"data": [], "index": [], "columns": []})
+        self.table.native.setWordWrap(False)  # one line per cell; the columns are sized to them
+        self.table.native.setMinimumHeight(200)
         self.fit_label = Label(value="")
         self.model = ComboBox(label="model", choices=list(SPECULAR_MODELS), value=_DEFAULTS.model)
         self.channel = ComboBox(label="channel", choices=[])
@@ -191,7 +196,11 @@ class PolarisationWidget(WorkerDockMixin, QWidget):
         add_or_update_layers(self.viewer, separation_layers(sep, self._translate), owner=self._owner)
         channels = list(sep.channels)
         self.table.value = _table_value(result.rows, channels)
+        self.table.native.resizeColumnsToContents()
+        self.table.native.resizeRowsToContents()
         self.fit_label.value = "\n".join(umov_summary(result.umov))
+        weak = any(f.r2 < UMOV_WEAK_R2 for f in result.umov.values())
+        self.fit_label.native.setStyleSheet("color: #e0a030" if weak else "")
         self.channel.choices = channels
         self.channel.value = channels[0]
         inv = max(f["invalid"] for f in sep.fractions.values())

@@ -19,6 +19,7 @@ from qtpy.QtWidgets import QAbstractItemView, QTableWidget, QTableWidgetItem
 from .._napari.layers import CHANNEL_KEY, KIND_KEY
 from ..roughness.profiles import ISO_CUTOFFS_MM, ProfileError, profile_components, profile_roughness, sample_profile
 from ..roughness.profile import PROFILE_PARAMETERS
+from ..roughness.result import HEIGHT_AXIS
 from ._coords import pixel_size_of, to_pixels
 from ._plot_base import PlotDock
 from ._worker import disconnect_quietly
@@ -137,7 +138,7 @@ class ProfilesWidget(PlotDock):
             self.error.value = "no height layer: run the reconstruction first"
             return None
         ref = heights[0]
-        layer = self.viewer.add_shapes(ndim=2, name=PROFILE_LAYER_NAME, scale=tuple(ref.scale),
+        layer = self.viewer.add_shapes(ndim=2, name=PROFILE_LAYER_NAME, scale=tuple(ref.scale), units=ref.units,
                                        translate=tuple(ref.translate), edge_color="yellow", edge_width=1.5,
                                        face_color="transparent")
         self.viewer.layers.selection.active = layer
@@ -229,7 +230,8 @@ class ProfilesWidget(PlotDock):
         factor = HEIGHT_UNITS[self.unit.value]
         names = [*PROFILE_PARAMETERS, "λc"]
         units = {**PROFILE_PARAMETERS, "λc": "mm"}
-        shown = {n: (self.unit.value if u == "mm" and n != "λc" else u) for n, u in units.items()}
+        # heights in the chosen unit; lateral lengths (Rsm, λc) stay mm
+        shown = {n: (self.unit.value if u == "mm" and n in HEIGHT_AXIS else u) for n, u in units.items()}
         headers = ["line", "height layer", *[f"{n} ({shown[n]})" for n in names], "note"]
         self.table.clear()
         self.table.setColumnCount(len(headers))
@@ -239,7 +241,7 @@ class ProfilesWidget(PlotDock):
             cells = [str(n + 1), layer_name]
             for name in names:
                 v = values.get(name)
-                scale = factor if units[name] == "mm" and name != "λc" else 1.0
+                scale = factor if units[name] == "mm" and name in HEIGHT_AXIS else 1.0
                 cells.append("" if v is None else f"{v * scale:.4g}")
             cells.append(note)
             for c, text in enumerate(cells):

@@ -1,29 +1,32 @@
 """The "Reconstruction" dock: pick an acquisition, channels and integrator, run, see the layers and errors.
 
-A thin view over :func:`._jobs.reconstruct_job` (``reconstruction.pipeline.reconstruct`` +
-``_napari.layers.reconstruction_layers`` + ``reconstruction.pipeline.evaluate``, run in a napari thread worker so
-the UI stays responsive); same-named layers are updated in place.
+A thin view over :func:`._jobs.reconstruct_steps` (``reconstruction.pipeline.reconstruct`` +
+``_napari.layers.reconstruction_layers``, then ``reconstruction.pipeline.evaluate``, run in a napari thread worker
+so the UI stays responsive); same-named layers are updated in place. The layers are drawn as soon as they are
+ready and the ground-truth errors follow; the summary gives the time the user waited (from Run to the layers
+drawn) beside the computation. The Surface layer appears in napari's 3D mode (:class:`.viewer3d.Surface3D`).
 """
 
 from __future__ import annotations
 
 import threading
+import time
 
 import numpy as np
 from magicgui.widgets import CheckBox, ComboBox, Container, Label, ProgressBar, PushButton
-from qtpy.QtCore import QEvent, QObject, Signal
+from qtpy.QtCore import QCoreApplication, QEvent, QObject, QTimer, Signal
 from qtpy.QtWidgets import QFileDialog, QVBoxLayout, QWidget
 
 from ..acquisition import CHANNELS, DERIVED_GREY
-from .._napari.layers import ACQUISITION_KEY, GROUP_KEY, KIND_KEY, auto_z_exaggeration
+from .._napari.layers import ACQUISITION_KEY, CHANNEL_KEY, GROUP_KEY, KIND_KEY, auto_z_exaggeration, main_channel
 from ..errors import SkinpsError
 from ..reconstruction.photometric_stereo import PS_METHOD_CHOICES
 from ..reconstruction.pipeline import INTEGRATOR_CHOICES, ReconstructionSettings, summary_text
-from ._jobs import Cancelled, cancellable, load_job, reconstruct_job
+from ._jobs import Cancelled, cancellable, load_job, reconstruct_steps
 from ._coords import pixel_size_of
-from ._layer_update import OWNER_KEY, add_or_update_layers
+from ._layer_update import OWNER_KEY, add_or_update_layers, show_scale_bar
 from ._worker import WorkerDockMixin
-from .viewer3d import Viewer3DWindows
+from .viewer3d import Surface3D, Viewer3DWindows
 
 __all__ = ["ReconstructionWidget"]
 
@@ -50,6 +53,15 @@ class ReconstructionWidget(WorkerDockMixin, QWidget):
         self._relay.progress.connect(self._on_progress)
         self.windows3d = Viewer3DWindows()
         self.destroyed.connect(self.windows3d.close_all)
+        self.surface3d = Surface3D(napari_viewer)
+        #: seconds of the last run: ``reconstruction`` (the pipeline), ``worker`` (+ layer data, off the GUI
+        #: thread), ``gui`` (adding the layers), ``wall`` (Run pressed → layers drawn)
+        self.timings: dict = {}
+        self._shown = threading.Event()  # set once the layers are drawn: the evaluation may start
+        self._layers_shown = False
+        self._pending: list = []  # hidden layers added once the visible ones are drawn
+        self._shown_layers: list = []
+        self._t_run = 0.0
 
         self.acquisition = ComboBox(label="acquisition", choices=self._acquisition_choices, nullable=True)
         self.open_button = PushButton(text="Open file…")
@@ -131,7 +143,7 @@ class ReconstructionWidget(WorkerDockMixin, QWidget):
     def _update_enabled(self):
         busy = self.worker is not None
         self.run_button.enabled = not busy and self.acquisition.value is not None
-        self.cancel_button.enabled = busy
+        self.cancel_button.enabled = busy and not self._layers_shown  # the evaluation after is not cancelled
         self.open_button.enabled = not busy
 
     def selected_channels(self) -> list[str]:
@@ -179,10 +191,15 @@ class ReconstructionWidget(WorkerDockMixin, QWidget):
             return
         self.results.value = ""
         self._cancel.clear()
+        self._shown.clear()
+        self._layers_shown = False
+        self.timings, self._pending = {}, []
         self._running_label = next((label for label, a in self._acquisition_choices() if a is acq), None)
-        worker = create_worker(reconstruct_job, acq, settings, progress=cancellable(self._report, self._cancel),
-                               _ignore_errors=True)
-        self._start(worker, self._on_reconstructed, "starting…", busy=False)
+        self._t_run = time.perf_counter()
+        worker = create_worker(reconstruct_steps, acq, settings, progress=cancellable(self._report, self._cancel),
+                               shown=self._shown, _ignore_errors=True)
+        worker.yielded.connect(self._on_layers)
+        self._start(worker, self._on_evaluated, "starting…", busy=False)
 
     def cancel(self, *_):
         """Ask the running reconstruction to stop at its next step; the viewer is left as it was."""
@@ -200,18 +217,74 @@ class ReconstructionWidget(WorkerDockMixin, QWidget):
         self.status.value = message
         self.progress.value = int(round(100 * min(max(fraction, 0.0), 1.0)))
 
-    def _on_reconstructed(self, result) -> None:
-        rec, layer_data, errors = result
+    def _on_layers(self, result) -> None:
+        """Layers are ready (the worker goes on): the visible ones are drawn first and the wait timed.
+
+        The worker yields twice: the visible layers (albedo, main height, relief) and the Surface, then the hidden
+        ones (normals, the other channels' heights), computed while the first are drawn and added after them
+        (a napari layer costs ~0.1–0.5 s of the GUI thread to create, visible or not).
+        """
+        rec, layer_data, surface, timings = result
+        if timings is None:  # the hidden layers
+            self._pending.extend(layer_data)
+            if "wall" in self.timings:
+                self._add_pending()
+            return
+        t = time.perf_counter()
         self.reconstruction = rec
         # results of another acquisition keep their layers: this one's get "[label]" names if they clash
-        add_or_update_layers(self.viewer, layer_data, owner=self._running_label)
+        self._shown_layers = add_or_update_layers(self.viewer, layer_data, owner=self._running_label)
+        self.surface3d.set(surface, owner=self._running_label)
+        show_scale_bar(self.viewer)
+        self.timings = {**timings, "gui": time.perf_counter() - t}
+        self._layers_shown = True
+        self._update_enabled()
+        self.results.value = summary_text(rec, {})
+        self.status.value = "evaluating…"
+        QTimer.singleShot(0, self._on_drawn)  # runs once the event loop has drawn the new layers
+
+    def _on_drawn(self) -> None:
+        # a zero timer may fire before the paint: deliver the pending repaint (the canvas draw) first
+        QCoreApplication.sendPostedEvents(None, QEvent.Type.UpdateRequest)
+        self.timings["wall"] = time.perf_counter() - self._t_run
+        self._shown.set()
+        self._add_pending()
+        if self.reconstruction is not None:
+            self.results.value = summary_text(self.reconstruction, {}) + "\n" + self.timing_text()
+
+    def _add_pending(self) -> None:
+        pending, self._pending = self._pending, []
+        if not pending:
+            return
+        before = set(map(id, self.viewer.layers))
+        added = [ly for ly in add_or_update_layers(self.viewer, pending, owner=self._running_label)
+                 if id(ly) not in before]
+        shown = [ly for ly in self._shown_layers if ly in self.viewer.layers]
+        if added and shown:  # in the list's order: right above the first shown (the albedo), below the relief
+            layers = self.viewer.layers
+            layers.move_multiple([layers.index(ly) for ly in added], layers.index(shown[0]) + 1)
+
+    def timing_text(self) -> str:
+        """What the user waited beside what was computed (one line), from :attr:`timings`."""
+        t = self.timings
+        if "wall" not in t:
+            return ""
+        return (f"waited {t['wall']:.2f} s from Run to the layers drawn: reconstruction {t['reconstruction']:.2f} s, "
+                f"layer data {t['worker'] - t['reconstruction']:.2f} s, drawing "
+                f"{max(t['wall'] - t['worker'], 0.0):.2f} s")
+
+    def _on_evaluated(self, errors) -> None:
+        errors = dict(errors or {})
         if "_failed" in errors:
             self._show_error(errors.pop("_failed"))
-        self.results.value = summary_text(rec, errors)
+        if self.reconstruction is not None:
+            self.results.value = "\n".join(
+                x for x in (summary_text(self.reconstruction, errors), self.timing_text()) if x)
         self.status.value = "done"
         self.progress.value = 100
 
     def _on_error(self, exc: Exception) -> None:
+        self._shown.set()
         if isinstance(exc, Cancelled):
             self.status.value = "cancelled; nothing was changed"
             return
@@ -223,7 +296,10 @@ class ReconstructionWidget(WorkerDockMixin, QWidget):
         if active is not None and active.metadata.get(KIND_KEY) in ("height", "true_height"):
             return active
         heights = [ly for ly in self.viewer.layers if ly.metadata.get(KIND_KEY) == "height"]
-        return next((ly for ly in heights if ly.visible), heights[0] if heights else None)
+        main = main_channel(self.reconstruction.channels) if self.reconstruction is not None else None
+        # in 3D the height layers are hidden behind the Surface: then the channel the Surface shows
+        return next((ly for ly in heights if ly.visible), next(
+            (ly for ly in heights if ly.metadata.get(CHANNEL_KEY) == main), heights[0] if heights else None))
 
     def open_3d_view(self, *_):
         """Open the selected (else the visible) height layer in a separate pyvista window."""
@@ -267,6 +343,8 @@ class ReconstructionWidget(WorkerDockMixin, QWidget):
 
     def closeEvent(self, event):  # noqa: N802 (Qt API)
         self.windows3d.close_all()
+        self.surface3d.close()
+        self._shown.set()  # a running evaluation need not wait for a draw that will not be reported
         for ev in (self.viewer.layers.events.inserted, self.viewer.layers.events.removed):
             try:
                 ev.disconnect(self._refresh_acquisitions)

@@ -1,10 +1,11 @@
-"""A separate pyvista window showing a height map as a coloured 3D surface.
+"""The 3D views of a height map: a separate PyVista window, and the Surface layer in napari's own 3D mode.
 
 Public objects
 --------------
 height_mesh      pyvista PolyData of a height map (x right, y up, z toward the camera), NaN pixels left out.
-open_3d_view     a pyvistaqt ``BackgroundPlotter`` showing it.
+open_3d_view     a pyvistaqt ``BackgroundPlotter`` showing it, with axes and bounds labelled in mm.
 Viewer3DWindows  keeps the open windows and closes them when the napari window (or the dock) closes.
+Surface3D        shows a dock's Surface layers while napari is in 3D and takes them out in 2D.
 
 pyvista and pyvistaqt are imported inside the functions, so importing this module is cheap.
 """
@@ -14,9 +15,14 @@ from __future__ import annotations
 import numpy as np
 from qtpy.QtCore import QEvent, QObject
 
-from .._napari.layers import LayerError, height_surface
+from .._napari.layers import KIND_KEY, LayerError, height_surface
+from ._layer_update import add_or_update_layers
+from ._worker import disconnect_quietly
 
-__all__ = ["Viewer3DWindows", "height_mesh", "open_3d_view"]
+__all__ = ["Surface3D", "Viewer3DWindows", "height_mesh", "open_3d_view"]
+
+#: camera angles of napari's 3D view when the Surface first appears: tilted so the relief shows.
+TILTED_VIEW = (-30.0, 25.0, 0.0)
 
 
 def height_mesh(height: np.ndarray, *, pixel_size_mm: float | None = None, colors: np.ndarray | None = None,
@@ -60,8 +66,9 @@ def open_3d_view(height: np.ndarray, *, pixel_size_mm: float | None = None, colo
                  show: bool = True):
     """Open a pyvistaqt ``BackgroundPlotter`` window with the height map as a surface.
 
-    The surface is coloured by ``colors`` (RGB albedo) when given, else by height. Returns the plotter; close
-    it with ``plotter.close()``.
+    The surface is coloured by ``colors`` (RGB albedo) when given, else by height. An orientation widget
+    (x right, y up, z toward the camera) and the bounding box with ticks labelled in ``unit`` (the z axis
+    titled with the exaggeration) give the scale. Returns the plotter; close it with ``plotter.close()``.
     """
     from pyvistaqt import BackgroundPlotter
 
@@ -75,6 +82,10 @@ def open_3d_view(height: np.ndarray, *, pixel_size_mm: float | None = None, colo
                          scalar_bar_args={"title": f"height ({unit})"})
     if z_exaggeration != 1:
         plotter.add_text(f"height × {z_exaggeration:g}", font_size=10)
+    z_title = f"z ({unit}) × {z_exaggeration:g}" if z_exaggeration != 1 else f"z ({unit})"
+    plotter.show_bounds(xtitle=f"x ({unit})", ytitle=f"y ({unit})", ztitle=z_title, grid=False,
+                        location="outer", ticks="outside", fmt="%.3g")
+    plotter.add_axes(xlabel="x", ylabel="y", zlabel="z")
     plotter.view_isometric()
     return plotter
 
@@ -119,3 +130,72 @@ class Viewer3DWindows(QObject):
             except RuntimeError:  # already deleted
                 pass
         self._watched.clear()
+
+
+class Surface3D:
+    """The Surface layers of one dock, in the viewer only while it displays 3D.
+
+    napari aligns the Surface's z axis with the light axis of the acquisition stacks, so in 2D a Surface would
+    stretch the light slider (and draw only a contour of the mesh). :meth:`set` stores a Surface tuple per
+    owner; switching to 3D adds them (visible, the camera tilted if the user had not turned it) and hides the
+    plugin's other layers, which would be drawn as flat planes through the relief; switching back to 2D takes
+    the Surfaces out and shows the hidden layers again.
+    """
+
+    def __init__(self, viewer):
+        self.viewer = viewer
+        self._surfaces: dict = {}  # owner -> layer-data tuple
+        self._added: list = []  # Surface layers this object put in the viewer
+        self._hidden: list = []  # layers it hid on entering 3D
+        viewer.dims.events.ndisplay.connect(self._on_ndisplay)
+
+    def set(self, surface, owner=None) -> None:
+        """Keep ``surface`` (a ``"surface"`` layer-data tuple) for ``owner``; shown now if in 3D."""
+        self._surfaces[owner] = surface
+        if self.viewer.dims.ndisplay == 3:
+            self._show()
+
+    @property
+    def layers(self) -> list:
+        """The Surface layers in the viewer now (empty in 2D)."""
+        return [ly for ly in self._added if ly in self.viewer.layers]
+
+    def _on_ndisplay(self, event=None) -> None:
+        if self.viewer.dims.ndisplay == 3:
+            self._show()
+        else:
+            self._hide()
+
+    def _show(self) -> None:
+        if not self._surfaces:
+            return
+        first = not self.layers
+        for owner, surface in self._surfaces.items():
+            for layer in add_or_update_layers(self.viewer, [surface], owner=owner):
+                layer.visible = True
+                if layer not in self._added:
+                    self._added.append(layer)
+        for layer in self.viewer.layers:  # planes of the 2D layers would cut through the relief
+            if layer.visible and layer not in self._added and layer.metadata.get(KIND_KEY) is not None:
+                layer.visible = False
+                self._hidden.append(layer)
+        if first:
+            camera = getattr(self.viewer, "scene", self.viewer).camera  # napari ≥ 0.9: viewer.scene.camera
+            untouched = tuple(camera.angles) == (0.0, 0.0, 0.0)
+            self.viewer.reset_view(reset_camera_angle=False)  # frame the relief, keep a turned camera
+            if untouched:
+                camera.angles = TILTED_VIEW
+                camera.zoom *= 0.8  # the tilted patch's corners stay in the canvas
+
+    def _hide(self) -> None:
+        for layer in self.layers:
+            self.viewer.layers.remove(layer)
+        self._added.clear()
+        for layer in self._hidden:
+            if layer in self.viewer.layers:
+                layer.visible = True
+        self._hidden.clear()
+
+    def close(self) -> None:
+        """Stop following the viewer's 2D / 3D switch."""
+        disconnect_quietly(self.viewer.dims.events.ndisplay, self._on_ndisplay)

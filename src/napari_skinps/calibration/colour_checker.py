@@ -28,11 +28,15 @@ from every side, so the dark gaps between patches and a slightly misplaced corne
 Detection
 ---------
 colour-checker-detection's segmentation finds the square swatches and a rectangle around their cluster,
-oriented against the reference colours. A rectangle cannot follow a perspective (on a tilted synthetic chart
-its corners are 17 px off, 73 px at 1024 px width), so :func:`detect_chart` refines it by a homography through
-the segmented swatch centres: corners within 0.3–2.5 px on synthetic charts, rotated, upside-down or tilted.
-A chart whose swatches the segmentation does not find (too small, too oblique, low contrast frame) is reported
-as not found: place the four corners by hand.
+oriented against the reference colours. It keeps only clusters whose rectangle has an aspect ratio within
+1.35–1.65; a chart seen under a moderate perspective falls outside (on 36 clean rendered charts with corners
+moved by 6 % of the chart height, 9 were "not found"), so the range is widened to :data:`ASPECT_RANGE`. A
+rectangle cannot follow a perspective either (corners 17 px off on a tilted 256 px chart, up to a cell at
+1024 px), so :func:`detect_chart` starts from the quadrilateral around the segmented swatches (their convex
+hull reduced to four corners) and refines it by a homography through the swatch centres: corners within
+0.3–2.5 px on synthetic charts, rotated, upside-down or tilted. A chart whose swatches the segmentation does not
+find (too small, or so oblique that they are no longer near-square: corners moved by ≳ 10 % of the chart
+height) is reported as not found: place the four corners by hand.
 
 References
 ----------
@@ -67,6 +71,8 @@ ROWS, COLS = 4, 6
 NEUTRAL_PATCHES = tuple(range(18, 24))
 #: A patch with more than this fraction of its sampled pixels at the saturation level is "saturated".
 MAX_SATURATED_FRACTION = 0.01
+#: Aspect ratios of the swatch cluster's rectangle kept as a chart (colour-checker-detection: 1.35–1.65).
+ASPECT_RANGE = (1.0, 2.5)
 _STATISTICS = ("median", "trimmed_mean")
 
 
@@ -194,11 +200,14 @@ def detect_chart(image, *, working_width: int = 1440, refine: bool = True) -> np
     -----
     The detector segments square swatches in the image resized to ``working_width`` and fits a rectangle to
     their cluster (:func:`colour_checker_detection.segmenter_default`), which it orients against the reference
-    colours (:func:`colour_checker_detection.extractor_segmentation`). A rectangle cannot follow a perspective,
-    so with ``refine`` each segmented swatch centre is assigned to the grid cell it falls in under that first
-    guess, and the homography from cell centres to swatch centres (:func:`cv2.findHomography`, RANSAC) gives
-    the corners; twice, the second time with the refined guess. At least 8 matched cells are needed, else the
-    first guess is kept. If several charts are found, the first one is returned.
+    colours (:func:`colour_checker_detection.extractor_segmentation`); clusters with an aspect ratio in
+    :data:`ASPECT_RANGE` are kept. A rectangle cannot follow a perspective, so with ``refine`` the first guess
+    is the convex hull of the swatches reduced to four corners (oriented like the rectangle), each segmented
+    swatch centre is assigned to the grid cell it falls in (the nearest to the cell centre when two do), and
+    the homography from cell centres to swatch centres (:func:`cv2.findHomography`, RANSAC) gives the corners;
+    repeated with each new guess until they move < 0.05 px. At least 8 matched cells are needed, else the
+    detector's rectangle is kept (and refused if only the widened aspect range accepted it). If several charts
+    are found, the first one is returned.
     """
     import colour_checker_detection as ccd
     import cv2
@@ -210,40 +219,114 @@ def detect_chart(image, *, working_width: int = 1440, refine: bool = True) -> np
     k = working_width / img.shape[1]
     work = cv2.resize(img, (working_width, max(int(round(img.shape[0] * k)), 1)), interpolation=cv2.INTER_AREA)
     settings = {**ccd.SETTINGS_SEGMENTATION_COLORCHECKER_CLASSIC, "working_width": working_width,
-                "working_height": int(working_width / 1.5)}
+                "working_height": int(working_width / 1.5), "aspect_ratio_minimum": ASPECT_RANGE[0],
+                "aspect_ratio_maximum": ASPECT_RANGE[1]}
     with np.errstate(invalid="ignore", divide="ignore"):  # a uniform image: the detector's 0/0, found nothing
         seg = ccd.segmenter_default(work, additional_data=True, **settings)
     found = ccd.extractor_segmentation(work, seg, additional_data=True, **settings) if len(seg.rectangles) else ()
+    not_found = (f"no ColorChecker found in the {img.shape[1]}×{img.shape[0]} image; click its four corners "
+                 "(top-left, top-right, bottom-right, bottom-left)")
     if not found:
-        raise ChartError(f"no ColorChecker found in the {img.shape[1]}×{img.shape[0]} image; click its four "
-                         "corners (top-left, top-right, bottom-right, bottom-left) and pass them as corners")
+        raise ChartError(not_found)
     q = np.asarray(found[0].quadrilateral, dtype=np.float64)  # (x, y), working pixels
     # sample_colour_checker maps q[0..3] onto the rectangle's (W, 0), (W, H), (0, H), (0, 0)
     corners_xy = q[[3, 0, 1, 2]]
     if refine and len(seg.swatches):
-        centres = np.asarray(seg.swatches, dtype=np.float64).reshape(-1, 4, 2).mean(axis=1)
-        for _ in range(2):
-            corners_xy = _refine_corners(corners_xy, centres)
-    return corners_xy[:, ::-1] / k
+        swatches = np.asarray(seg.swatches, dtype=np.float64).reshape(-1, 4, 2)
+        hull = _hull_quadrilateral(swatches, corners_xy)
+        refined = _refine_corners(corners_xy if hull is None else hull, swatches.mean(axis=1))
+        if refined is not None:
+            corners_xy = refined
+        elif not 1.35 < _aspect(corners_xy) < 1.65:  # accepted only by the widened range, and unconfirmed
+            raise ChartError(not_found)
+    corners = corners_xy[:, ::-1] / k
+    if (wrong := _implausible(img, corners)) is not None:
+        raise ChartError(f"a chart-like pattern was found at corners {corners.round(1).tolist()} but {wrong}; "
+                         "click its four corners (top-left, top-right, bottom-right, bottom-left)")
+    return corners
 
 
-def _refine_corners(corners_xy: np.ndarray, centres_xy: np.ndarray) -> np.ndarray:
-    """Corners (x, y) from the homography of cell centres onto the swatch centres that fall in them."""
+def _implausible(img: np.ndarray, corners: np.ndarray) -> str | None:
+    """Why the patches at ``corners`` are not a ColorChecker's, or None.
+
+    The widened aspect range lets the detector accept grids shifted by a cell or turned (2 of 36 oblique test
+    charts): a wrong placement is worse than none, so the sampled patches must look like the chart. Two checks
+    that hold for any camera and white balance: the neutral row (patches 19–24, white to black) darkens in
+    every channel, and the patches' brightness ranks like the reference's (Spearman ρ ≥ 0.9; measured ρ = 1.0
+    on every correct placement, 0.15–0.88 on misplaced ones).
+    """
+    from scipy.stats import spearmanr
+
+    try:
+        values = patch_statistics(img, corners).values
+    except ChartError:
+        return "its corners lie outside the image"
+    if not np.all(np.diff(values[18:24], axis=0) < 0):
+        return "its neutral row (white to black) does not darken patch by patch"
+    lum = np.array([0.2126, 0.7152, 0.0722])  # Rec. 709 luminance weights, only for ranking
+    rho = spearmanr(values @ lum, reference_srgb_linear() @ lum).statistic
+    if not rho >= 0.9:
+        return f"its patches' brightness does not rank like a ColorChecker's (Spearman rho {rho:.2f} < 0.9)"
+    return None
+
+
+def _aspect(quad_xy: np.ndarray) -> float:
+    sides = np.linalg.norm(quad_xy - np.roll(quad_xy, -1, axis=0), axis=1)
+    return float((sides[0] + sides[2]) / max(sides[1] + sides[3], 1e-9))
+
+
+def _hull_quadrilateral(swatches: np.ndarray, rough_xy: np.ndarray) -> np.ndarray | None:
+    """The four corners (x, y) of the convex hull of the swatches inside the detector's rectangle, in the order of
+    ``rough_xy`` (the rectangle's corners); None when the hull does not reduce to a quadrilateral."""
     import cv2
 
-    H = cv2.getPerspectiveTransform(np.float32([[0, 0], [COLS, 0], [COLS, ROWS], [0, ROWS]]), np.float32(corners_xy))
-    uv = cv2.perspectiveTransform(centres_xy[None].astype(np.float64), np.linalg.inv(H).astype(np.float64))[0]
-    cell = np.floor(uv)
-    near = np.all(np.abs(uv - cell - 0.5) < 0.35, axis=1) & (cell[:, 0] >= 0) & (cell[:, 0] < COLS) & \
-        (cell[:, 1] >= 0) & (cell[:, 1] < ROWS)
-    idx = cell[:, 1] * COLS + cell[:, 0]
-    if near.sum() < 8 or len(np.unique(idx[near])) < near.sum():  # too few, or two swatches in one cell
-        return corners_xy
-    G, inliers = cv2.findHomography(cell[near] + 0.5, centres_xy[near], cv2.RANSAC, 3.0)
-    if G is None or inliers.sum() < 8:
-        return corners_xy
+    c = rough_xy.mean(axis=0)
+    around = ((rough_xy - c) * 1.15 + c).astype(np.float32).reshape(-1, 1, 2)
+    inside = [cv2.pointPolygonTest(around, tuple(map(float, s.mean(axis=0))), False) >= 0 for s in swatches]
+    if sum(inside) < 8:
+        return None
+    hull = cv2.convexHull(swatches[np.array(inside)].reshape(-1, 2).astype(np.float32))
+    perimeter = cv2.arcLength(hull, True)
+    for eps in np.linspace(0.005, 0.1, 20):  # fewest vertices with the least simplification
+        q = cv2.approxPolyDP(hull, float(eps) * perimeter, True).reshape(-1, 2).astype(np.float64)
+        if len(q) <= 4:
+            break
+    if len(q) != 4:
+        return None
+    i0 = int(np.argmin(np.linalg.norm(q - rough_xy[0], axis=1)))
+    ways = (np.roll(q, -i0, axis=0), np.roll(q[::-1], -(3 - i0), axis=0))  # both senses, starting at rough_xy[0]
+    return min(ways, key=lambda o: float(np.linalg.norm(o - rough_xy, axis=1).sum()))
+
+
+def _refine_corners(corners_xy: np.ndarray, centres_xy: np.ndarray, iterations: int = 5) -> np.ndarray | None:
+    """Corners (x, y) from the homography of cell centres onto the swatch centres that fall in them, repeated
+    with each new guess (RANSAC drops swatches assigned to the wrong cell); None when fewer than 8 swatches
+    confirm the grid."""
+    import cv2
+
     grid = np.float64([[[0, 0], [COLS, 0], [COLS, ROWS], [0, ROWS]]])
-    return cv2.perspectiveTransform(grid, G)[0]
+    confirmed = None
+    for _ in range(iterations):
+        H = cv2.getPerspectiveTransform(np.float32(grid[0]), np.float32(corners_xy))
+        uv = cv2.perspectiveTransform(centres_xy[None], np.linalg.inv(H).astype(np.float64))[0]
+        cell = np.floor(uv)
+        off = np.abs(uv - cell - 0.5).max(axis=1)
+        idx = np.where((cell[:, 0] >= 0) & (cell[:, 0] < COLS) & (cell[:, 1] >= 0) & (cell[:, 1] < ROWS),
+                       cell[:, 1] * COLS + cell[:, 0], -1)
+        order = np.lexsort((off, idx))  # per cell, the swatch nearest its centre first
+        first = order[np.r_[True, idx[order][1:] != idx[order][:-1]]]
+        keep = first[idx[first] >= 0]
+        if len(keep) < 8:
+            break
+        G, inliers = cv2.findHomography(cell[keep] + 0.5, centres_xy[keep], cv2.RANSAC, 3.0)
+        if G is None or inliers.sum() < 8:
+            break
+        new = cv2.perspectiveTransform(grid, G)[0]
+        moved = np.abs(new - corners_xy).max()
+        corners_xy = confirmed = new
+        if moved < 0.05:
+            break
+    return confirmed
 
 
 # ---------------------------------------------------------------------------------------------- sampling

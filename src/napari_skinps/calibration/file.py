@@ -258,6 +258,14 @@ def read_calibration(path: str | os.PathLike) -> Calibration:
     if not isinstance(version, int) or version > CALIBRATION_VERSION or version < 1:
         raise CalibrationError(f"{path}: calibration format version {version!r} is not supported (this "
                                f"napari-skinps reads versions 1..{CALIBRATION_VERSION}); update napari-skinps")
+    try:
+        return _calibration_from(d, path, version)
+    except (KeyError, TypeError, ValueError, AttributeError) as exc:  # a field of the wrong type or shape
+        raise CalibrationError(f"{path}: damaged calibration file ({type(exc).__name__}: {exc})") from None
+
+
+def _calibration_from(d: dict, path: Path, version: int) -> Calibration:
+    """The :class:`Calibration` of a parsed file (:func:`read_calibration` reports any field that breaks it)."""
     flat = None
     if d.get("flat_field"):
         f = d["flat_field"]

@@ -17,9 +17,12 @@ Shared option helpers (for every command, so options are spelled alike)
 quiet_parent()          parent parser with ``-q/--quiet``: ``subparsers.add_parser(name, parents=[quiet_parent()])``
 Progress(quiet)         progress lines on stderr, ``[ 42%] message  (1.23 s)``; silent with ``--quiet``
 add_mm_option(p, flag)  a length option in mm (``--pixel-size-mm``), optionally with a hidden old spelling
+Terminated              SIGTERM, raised as a ``KeyboardInterrupt`` (exit 143) so that temporaries are removed
+add_provenance_option(p)  ``--include-provenance``: the full acquisition record in derived files (default: IDs only)
 
 Exit codes: 0 success, 1 bad input or failed step (one-line message on stderr naming the file and the problem),
-2 wrong usage.
+2 wrong usage, 130 interrupted (Ctrl-C), 143 terminated (SIGTERM); interrupted or terminated, no output is left
+half-written (temporary files and folders are removed).
 """
 
 from __future__ import annotations
@@ -33,7 +36,7 @@ from .. import __version__
 from ..acquisition import CHANNELS, DERIVED_GREY
 from ..errors import MissingDependencyError, SkinpsError, UsageError
 
-__all__ = ["CHANNEL_CHOICES", "Progress", "add_mm_option", "main", "quiet_parent"]
+__all__ = ["CHANNEL_CHOICES", "Progress", "Terminated", "add_mm_option", "add_provenance_option", "main", "quiet_parent"]
 
 CHANNEL_CHOICES = (*CHANNELS, DERIVED_GREY, "all")
 
@@ -74,6 +77,13 @@ def add_mm_option(p: argparse.ArgumentParser, flag: str, *, old: tuple[str, ...]
         p.add_argument(alias, type=float, dest=dest, help=argparse.SUPPRESS)
 
 
+def add_provenance_option(p: argparse.ArgumentParser) -> None:
+    """The one opt-in to the full acquisition record in derived files (:mod:`napari_skinps.io.privacy`)."""
+    from ..io.privacy import PROVENANCE_FLAG, PROVENANCE_HELP
+
+    p.add_argument(PROVENANCE_FLAG, action="store_true", help=PROVENANCE_HELP)
+
+
 class Progress:
     """Progress lines on stderr: ``[ 42%] red: integration (dct)  (1.23 s)``; nothing when ``quiet``.
 
@@ -106,6 +116,7 @@ def _recon_options(p, defaults) -> None:
                         f"{defaults.dark_fraction:g}; 0 keeps every positive value)")
     p.add_argument("--overwrite", action="store_true", help="replace an existing output folder")
     p.add_argument("--no-figures", action="store_true", help="skip the PNG figures")
+    add_provenance_option(p)
 
 
 def _add_demo(sub) -> None:
@@ -134,6 +145,9 @@ def _add_reconstruct(sub) -> None:
     p.add_argument("-o", "--output", type=Path, required=True, help="output folder")
     p.add_argument("--lights", type=Path, help="lights file for an image folder")
     add_mm_option(p, "--pixel-size-mm", help="override / set the pixel size (mm)")
+    p.add_argument("--near-light", type=Path, metavar="LEDS_TXT",
+                   help="near LEDs: leds.txt, one row per image 'x y z' or 'x y z dx dy dz mu' (mm, camera frame, "
+                        "origin at the patch centre); needs the pixel size (docs/near-light.md)")
     _recon_options(p, _recon_defaults())
 
 
@@ -231,33 +245,54 @@ def _load(path: Path, args):
     return acq
 
 
+def _check_job_memory(path: Path, args) -> None:
+    """Refuse a reconstruction that would not fit in memory, from the headers, before any pixel is read."""
+    from ..io.header import reconstruction_bytes
+    from ..io.imagefile import check_memory
+    from ..io.importers import describe_acquisition, detect_format
+
+    lights = getattr(args, "lights", None)
+    d = describe_acquisition(path, **({"lights_file": lights} if lights and detect_format(path) != "skinps" else {}))
+    k, h, w, c = d["shape"]
+    check_memory(reconstruction_bytes(k, h, w, c, d["dtype"].itemsize),
+                 f"{path}: reconstructing {k} × {w}×{h} px × {c} channel(s)")
+
+
 def _run_reconstruction(acq, args, source: str, inputs=()) -> int:
     from ..io.figures import write_figures
     from ..reconstruction.pipeline import ReconstructionSettings, reconstruct, summary_text, write_reconstruction
 
     progress = Progress(args.quiet)
     dark = {} if args.dark_fraction is None else {"dark_fraction": args.dark_fraction}
+    if getattr(args, "near_light", None) is not None:
+        from ..reconstruction.near_light import read_leds_txt
+
+        dark["near_light"] = read_leds_txt(args.near_light, n_images=acq.n_lights)
     settings = ReconstructionSettings(channels=_channels(args), integrator=args.integrator, robust=args.robust,
                                       ps_method=args.ps_method,
                                       **dark)
     rec = reconstruct(acq, settings, progress=progress)
     progress("writing outputs", 1.0)
     out = write_reconstruction(rec, args.output, overwrite=args.overwrite, source=source, inputs=inputs,
-                               figures=None if args.no_figures else write_figures)
+                               figures=None if args.no_figures else write_figures,
+                               include_provenance=args.include_provenance)
     print(f"wrote {len(rec.results)} channel(s) to {out.resolve()}  (report: {out.resolve() / 'report.json'})")
     print(summary_text(rec))
     return 0
 
 
 def _info(args) -> int:
-    acq = _load(args.path, args)
-    m = acq.metadata
-    print(f"{args.path}: {acq.n_lights} lights × channels {', '.join(acq.channels)}, "
-          f"{acq.shape[1]}×{acq.shape[0]} px, {acq.images.dtype}")
-    print(f"  pixel size: {acq.pixel_size_mm} mm" if acq.pixel_size_mm else "  pixel size: unknown (heights in px)")
-    print(f"  mask: {int(acq.mask.sum())} px" if acq.mask is not None else "  mask: none")
+    from ..io.importers import describe_acquisition  # headers only: a 27 GB file is described, not read
+
+    d = describe_acquisition(args.path)
+    (k, h, w, _c), m = d["shape"], d["metadata"]
+    print(f"{args.path}: {k} lights × channels {', '.join(d['channels'])}, {w}×{h} px, {d['dtype']} "
+          f"({d['bytes'] / 1e6:.4g} MB of pixels)")
+    px = d["pixel_size_mm"]
+    print(f"  pixel size: {px} mm" if px else "  pixel size: unknown (heights in px)")
+    print(f"  mask: {'yes' if d['mask'] else 'none'}")
     print(f"  subject {m.subject_id or '-'}, site {m.body_site or '-'}, date {m.date or '-'}, device {m.device or '-'}")
-    print(f"  ground truth: {'yes' if acq.ground_truth is not None else 'no'}")
+    print(f"  ground truth: {'yes' if d['ground_truth'] else 'no'}")
     return 0
 
 
@@ -265,9 +300,12 @@ def _convert(args) -> int:
     import dataclasses
 
     from ..acquisition import AcquisitionError, AcquisitionMetadata
-    from ..io.native import write_acquisition
+    from ..io.native import SUFFIX, write_acquisition
+    from ..io.output import check_not_inputs
 
     progress = Progress(args.quiet)
+    target = args.output if args.output.name.endswith(SUFFIX) else args.output.with_name(args.output.name + SUFFIX)
+    check_not_inputs([target], [args.path, args.lights])  # not even with --overwrite
     changes = {k: v for k, v in (("subject_id", args.subject_id), ("body_site", args.body_site)) if v is not None}
     try:  # a name as --subject-id is refused before anything is read
         AcquisitionMetadata(**changes)
@@ -322,8 +360,40 @@ def _view(acq, args) -> int:
     return 0
 
 
+class Terminated(KeyboardInterrupt):
+    """SIGTERM, raised like Ctrl-C so that every ``finally`` removes its temporary output."""
+
+
+def _on_sigterm(signum, frame):
+    raise Terminated
+
+
+def _handle_sigterm():
+    """Install :func:`_on_sigterm` (main thread only); returns the previous handler, or None."""
+    import signal
+
+    try:
+        return signal.signal(signal.SIGTERM, _on_sigterm)
+    except ValueError:  # not the main thread (main() called from a worker): leave signals alone
+        return None
+
+
 def main(argv: list[str] | None = None) -> int:
+    import signal
+
+    previous = _handle_sigterm()
+    try:
+        return _main(argv)
+    finally:
+        if previous is not None:
+            signal.signal(signal.SIGTERM, previous)
+
+
+def _main(argv: list[str] | None) -> int:
     argv = sys.argv[1:] if argv is None else list(argv)
+    for stream in (sys.stdout, sys.stderr):  # print a file name that is not UTF-8 as its bytes, not a crash
+        if hasattr(stream, "reconfigure"):
+            stream.reconfigure(errors="surrogateescape")
     command = next((a for a in argv if not a.startswith("-")), None)  # global options may come first
     args = _parser(command if command in _command_names() else None).parse_args(argv)
     try:
@@ -338,15 +408,17 @@ def main(argv: list[str] | None = None) -> int:
 
             return _view(_load(args.path, args) if args.path else load_sample(), args)
         if args.command == "reconstruct":
+            _check_job_memory(args.path, args)
             Progress(args.quiet)(f"reading {args.path}", 0.0)
             return _run_reconstruction(_load(args.path, args), args, source=args.path.name, inputs=(args.path,))
         builtin = {"info": _info, "convert": _convert, "render": _render}
         if args.command in builtin:
             return builtin[args.command](args)
         return _command_module(args.command).run(args)
-    except KeyboardInterrupt:
-        print("skinps: interrupted; nothing was written", file=sys.stderr)
-        return 130
+    except KeyboardInterrupt as exc:  # Ctrl-C or SIGTERM: the temporary outputs were removed on the way out
+        how = "terminated (SIGTERM)" if isinstance(exc, Terminated) else "interrupted"
+        print(f"skinps: {how}; nothing was written", file=sys.stderr)
+        return 143 if isinstance(exc, Terminated) else 130
     except Exception as exc:  # noqa: BLE001 (one line for the user; --debug for the traceback)
         if args.debug:
             raise

@@ -87,6 +87,12 @@ class OpenCVCamera(Camera):
         name = self._device_name()
         factory = self._factory or (lambda dev, api: cv2.VideoCapture(dev) if api is None
                                     else cv2.VideoCapture(dev, api))
+        if isinstance(self.device, str):
+            try:  # OpenCV takes the name as UTF-8 and crashes (signal 11) on one that is not: refuse it first
+                self.device.encode("utf-8")
+            except UnicodeEncodeError:
+                raise CameraError(f"{name}: OpenCV cannot open a file whose name is not valid UTF-8; rename it",
+                                  device=name) from None
         try:
             cap = factory(self.device, self.api)
         except Exception as exc:  # cv2.error, OSError from a custom factory

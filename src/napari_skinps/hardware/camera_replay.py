@@ -71,12 +71,12 @@ class ReplayCamera(Camera):
         src = self.source
         if not isinstance(src, (str, os.PathLike)):
             return [(np.asarray(a), None, None) for a in src], "in-memory frames"
-        from ..io import native as io  # lazy: tifffile / cv2 only when replaying from disk
+        from ..io import importers, native as io  # lazy: tifffile / cv2 only when replaying from disk
 
         path = Path(src)
         if path.is_dir():
-            files = sorted((p for p in path.iterdir() if p.suffix.lower() in io._IMAGE_EXTS
-                            and "mask" not in p.name.lower()), key=io._natural_key)
+            files = sorted((p for p in path.iterdir() if p.suffix.lower() in importers._IMAGE_EXTS
+                            and "mask" not in p.name.lower()), key=importers._natural_key)
             return [(io.read_image(f), None, None) for f in files], f"image folder {path.name}"
         if path.is_file() and path.name.endswith((".tif", ".tiff")):
             acq = io.read_acquisition(path)

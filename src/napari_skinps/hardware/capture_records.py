@@ -12,6 +12,8 @@ CaptureSetupError      the capture cannot start: a bad plan, camera spec, calibr
 capture_metadata       the metadata of a new capture: a subject ID is required and must be pseudonymous
 IncompleteCaptureError a file holds an incomplete capture and was not asked for as such (a ``ValueError``)
 DEFAULT_EXPOSURES_US   exposure per colour when neither the user nor a calibration gives one, µs
+trigger_problem        why a ``TRIGGER`` reply is not the exposure that was asked for (colour, exposure, dies,
+                       trigger count), or None
 
 Timing terms (all in s, ``time.perf_counter``): a frame's ``frame_s`` runs from its first command to the end of
 its checks; ``exposure_s`` is the trigger pulse the controller measured (``ACT=``, else the commanded time);
@@ -42,6 +44,7 @@ from .protocol import N_LEDS, check_colour, check_exposure_us
 
 __all__ = [
     "DEFAULT_EXPOSURES_US",
+    "trigger_problem",
     "CaptureAborted",
     "CaptureError",
     "CaptureFrame",
@@ -251,3 +254,23 @@ class CaptureResult:
         where = f" → {self.path}" if self.path is not None else ""
         return (f"{n} frames in {self.total_s:.3f} s ({self.total_s / n * 1e3:.1f} ms/frame, sequencing "
                 f"overhead {self.mean_overhead_s * 1e3:.2f} ms/frame){where}")
+
+
+def trigger_problem(result, light: int, colour: str, exposure_us: int, last_count: int | None) -> str | None:
+    """Why the controller's report of a ``TRIGGER <light> <colour>`` is not what was asked, or None.
+
+    A device that restarted unannounced answers with its default exposure and a trigger counter back at 1; a
+    frame taken so is not the commanded one and must be retaken, never saved. ``last_count``: the counter of the
+    previous trigger since the last (re)connection (None: unknown, any count is accepted).
+    """
+    if result.colour != colour:
+        return f"the controller exposed with the {result.colour} time, not {colour}"
+    if result.exposure_us != exposure_us:
+        return f"the controller reports a {result.exposure_us} µs exposure, {exposure_us} µs was commanded"
+    if result.leds and result.leds != frozenset({(light, colour)}):
+        return f"the controller reports dies {sorted(result.leds)} lit, not LED {light} {colour}"
+    if last_count is not None and result.count != last_count + 1:
+        return (f"trigger count {result.count} after {last_count} (the controller restarted or missed a "
+                "trigger)")
+    return None
+

@@ -283,6 +283,13 @@ class LedController(ControllerLink):
             self._restore_pending = True  # it restarted: exposures are back to defaults, dies off
 
     def _handshake(self, within_s: float | None = None) -> None:
+        recovering, self._recovering = self._recovering, True  # the BOOT of a board that resets on open is expected
+        try:
+            self._identify_device(within_s)
+        finally:
+            self._recovering = recovering
+
+    def _identify_device(self, within_s: float | None) -> None:
         within_s = self.open_timeout_s if within_s is None else min(within_s, self.open_timeout_s)
         deadline = time.monotonic() + within_s
         while True:
@@ -312,21 +319,40 @@ class LedController(ControllerLink):
         """Exposures, lit dies and analyser state the host has commanded (a copy)."""
         return dict(self._exposures), set(self._leds), self._analyser
 
+    def restore_state(self) -> None:
+        """Command again, and verify, every state the host has commanded (exposure per colour, lit dies,
+        analyser): for a caller that saw the device restart unannounced (a ``TRIGGER`` reply with a default
+        exposure or a counter back at 1). Raises :class:`ControllerError` if ``STATUS`` then disagrees."""
+        with self._lock:
+            self._restore_now(self._commanded())
+
     def _restore(self, state: tuple[dict[str, int], set[tuple[int, str]], str | None]) -> None:
-        """Command the exposures, lit dies and analyser state again (after a reconnection or a restart)."""
+        """Command the exposures, lit dies and analyser state again (after a reconnection or a restart), then
+        check them with ``STATUS``: a restore that did not take is an error, never a capture with defaults."""
         exposures, leds, analyser = state
         self._restore_pending = False
         once = {"timeout_s": self.timeout_s, "reconnects": 0}
-        if analyser is not None and self.has_analyser:
+        turn = analyser is not None and self.has_analyser
+        if turn:
             self._transact("POL", (ANALYSER_STATES[analyser],), timeout_s=self.timeout_s + MAX_ANALYSER_SETTLE_S,
                            reconnects=0)
-        if not exposures and not leds:
+        if not exposures and not leds and not turn:
             return
         for colour, exposure_us in exposures.items():
             self._transact("EXPOSE", (COLOURS[colour], exposure_us), **once)
         self._transact("ALLOFF", (), **once)
         for index, colour in sorted(leds):
             self._transact("LED", (index, COLOURS[colour], "ON"), **once)
+        status = self._status_from(self._transact("STATUS", (), **once))
+        wrong = [f"{c} exposure {status.exposures_us.get(c)} µs (commanded {us})" for c, us in exposures.items()
+                 if status.exposures_us.get(c) != us]
+        if status.leds != frozenset(leds):
+            wrong.append(f"lit dies {sorted(status.leds)} (commanded {sorted(leds)})")
+        if turn and status.analyser not in ("none", analyser):  # "none": a firmware that does not report it
+            wrong.append(f"analyser {status.analyser} (commanded {analyser})")
+        if wrong:
+            raise ControllerError(f"LED controller on {self.port}: state not re-established after a restart or "
+                                  f"reconnection: {'; '.join(wrong)}", port=self.port, command="STATUS")
 
 
 def _candidates() -> list[str]:

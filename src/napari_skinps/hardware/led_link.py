@@ -5,7 +5,8 @@ Public objects
 ControllerLink   base of :class:`~.led_controller.LedController`: one request, one reply carrying its sequence
                  number; lost or corrupted replies and ``NAK CHECKSUM/FRAME/BUSY`` retried with the *same* number
                  (answered from the firmware's cache, so a retried ``TRIGGER`` exposes once); a failed port
-                 reopened and the controller's state restored before the interrupted command is resent
+                 reopened, or a device restart (``EVT BOOT``) seen, and the controller's state restored and
+                 verified before the interrupted command is resent (``recoveries`` counts both)
 open_link        open a port path or pyserial URL, with an error naming it
 LINK_ERRORS      the exceptions a failing port raises (pyserial, OS, termios)
 
@@ -90,6 +91,8 @@ class ControllerLink:
         self.busy_backoff_s = float(busy_backoff_s)
         self.events: collections.deque[Frame] = collections.deque(maxlen=100)
         self.reconnect_count = 0
+        self.restart_count = 0  # device restarts (EVT BOOT) noticed during a command, state restored each time
+        self._recovering = False  # in a handshake or restore: a BOOT there is the one being handled
         self._seq = 0
         self._rx = b""
         self._lock = threading.RLock()
@@ -123,6 +126,12 @@ class ControllerLink:
     def is_open(self) -> bool:
         return self._link is not None
 
+    @property
+    def recoveries(self) -> int:
+        """Reconnections plus device restarts so far: when it changes during a command, the device lost its
+        state meanwhile (restored and verified before the command was resent) and may have exposed twice."""
+        return self.reconnect_count + self.restart_count
+
     def _reconnect(self, during: str) -> None:
         self.reconnect_count += 1
         state = self._commanded()
@@ -142,7 +151,15 @@ class ControllerLink:
                                          "check the cable and power, then call reconnect()",
                                          port=self.port, command=during) from exc
                 time.sleep(0.05)
-        self._restore(state)
+        self._restore_now(state)
+
+    def _restore_now(self, state) -> None:
+        """:meth:`_restore` with restarts announced meanwhile taken as part of this recovery."""
+        recovering, self._recovering = self._recovering, True
+        try:
+            self._restore(state)
+        finally:
+            self._recovering = recovering
 
     def _close_link(self) -> None:
         if self._link is not None:
@@ -180,6 +197,15 @@ class ControllerLink:
                     self._reconnect(text)
                     attempt -= 1  # reopening does not use up a retry
                     continue
+                if kind == "restart":  # the request was lost with the device's state: restore it, then resend
+                    problems.append(payload)
+                    if reconnects_left <= 0:
+                        raise ConnectionLost(f"{where}: {payload} and no recovery is left; call "
+                                             "controller.reconnect()", port=self.port, command=text)
+                    reconnects_left -= 1
+                    self.restart_count += 1
+                    self._restore_now(self._commanded())
+                    continue
                 if kind == "ack":
                     return payload
                 if kind == "nak":
@@ -208,7 +234,8 @@ class ControllerLink:
                                     port=self.port, command=text)
 
     def _exchange(self, seq: int, verb: str, request: bytes, timeout_s: float) -> tuple[str, object]:
-        """One attempt: ("ack", Frame) | ("nak", (code, detail)) | ("timeout"|"garbled"|"echo", problem)."""
+        """One attempt: ("ack", Frame) | ("nak", (code, detail)) | ("timeout"|"garbled"|"echo"|"restart",
+        problem)."""
         self._rx = b""
         self._link.reset_input_buffer()
         self._link.write(request)
@@ -231,6 +258,8 @@ class ControllerLink:
                 return "garbled", f"garbled reply ({exc})"
             if frame.verb == "EVT":
                 self._on_event(frame)
+                if frame.args[:1] == ("BOOT",) and not self._recovering:
+                    return "restart", "the device restarted (EVT BOOT) before replying"
                 continue
             if frame.verb not in ("ACK", "NAK"):
                 return "garbled", f"unexpected frame {line!r} (not ACK, NAK or EVT)"

@@ -54,6 +54,7 @@ from .capture_records import (
     CaptureResult,
     CaptureSetupError,
     IncompleteCaptureError,
+    trigger_problem,
 )
 from .errors import ControllerError
 
@@ -194,6 +195,7 @@ class _Sequence:
         self.images = np.zeros((plan.n_light_images, *info.shape, len(plan.colours)), dtype=np.dtype(info.dtype))
         self.frames: list[CaptureFrame] = []
         self.warnings: list[str] = []
+        self.last_count: int | None = None  # the controller's trigger counter at the previous frame
 
     def check_abort(self) -> None:
         if self.abort is not None and self.abort.is_set():
@@ -212,27 +214,43 @@ class _Sequence:
             self.ctl.set_exposure(colour, self.plan.exposures_us[colour])
 
     def expose_triggered(self, light: int, colour: str):
-        """TRIGGER <led> <colour> and grab; retake after a reconnection.
+        """TRIGGER <led> <colour> and grab; retake after a reconnection or device restart, and when the reply
+        (exposure, dies, trigger count) or the frame's trigger is not what was asked.
 
         Returns ``(frame, trigger result, frames discarded, grab duration s)``."""
-        discarded = 0
+        discarded, asked = 0, self.plan.exposures_us[colour]
         for _ in range(3):
-            before = self.ctl.reconnect_count
+            before, reconnects = self.ctl.recoveries, self.ctl.reconnect_count
             result = self.ctl.trigger(light, colour)
-            if self.ctl.reconnect_count == before:
+            recovered = self.ctl.recoveries != before  # the device lost its state: restored, may have exposed twice
+            problem = None if recovered else trigger_problem(result, light, colour, asked, self.last_count)
+            if not recovered and problem is None:
                 t_grab = time.perf_counter()
                 frame = self.cam.grab(colour=colour)
-                return frame, result, discarded, time.perf_counter() - t_grab
+                t_grab = time.perf_counter() - t_grab
+                shown = frame.meta.get("trigger")  # the camera's own count, where it reports one
+                problem = None if shown in (None, result.count) else \
+                    f"the frame is of trigger {shown}, the controller's was {result.count}"
+                self.last_count = result.count
+                if problem is None:
+                    return frame, result, discarded, t_grab
             dropped = _flush(self.cam)  # the lost attempt may have exposed as well: frames cannot be trusted
             if dropped is None:
                 raise CaptureError(f"the link to {self.ctl.port} failed during TRIGGER {light} {colour} and "
                                    f"camera {self.cam.info.model} cannot discard queued frames, so the next "
-                                   "frames could belong to other LEDs")
+                                   "frames could belong to other LEDs" if recovered else
+                                   f"TRIGGER {light} {colour}: {problem}, and camera {self.cam.info.model} "
+                                   "cannot discard queued frames")
             discarded += dropped
-            self.warnings.append(f"link to {self.ctl.port} re-opened during LED {light} {colour}: "
-                                 f"{dropped} frame(s) discarded and the frame retaken")
+            why = problem or "the controller restarted (EVT BOOT) and its state was restored"
+            self.warnings.append(f"link to {self.ctl.port} re-opened during LED {light} {colour}:"
+                                 if self.ctl.reconnect_count != reconnects else f"LED {light} {colour}: {why};")
+            self.warnings[-1] += f" {dropped} frame(s) discarded and the frame retaken"
+            if not recovered:
+                self.ctl.restore_state()  # an unannounced restart: re-establish and verify every state first
+            self.last_count = None  # the counter restarts with the device
             self.send_state()
-        raise CaptureError(f"the link to {self.ctl.port} kept failing during TRIGGER {light} {colour}")
+        raise CaptureError(f"TRIGGER {light} {colour} kept failing: {why}")
 
     def expose_free(self, light: int, colour: str):
         self.ctl.set_led(light, colour, True)

@@ -44,6 +44,10 @@ FAULTS = {
     "disconnect": "drop the link when the request arrives (not executed); the device resets on reconnection",
     "disconnect_after": "execute the request, then drop the link before replying (a TRIGGER has exposed); the "
                         "device resets on reconnection, so the host's resend executes it again",
+    "reset": "the device restarts when the request arrives (a brown-out or watchdog reset: not executed, no "
+             "reply) and announces it with EVT BOOT; the link stays open, exposures are back to their defaults",
+    "reset_unannounced": "as reset, but the EVT BOOT is lost: only the next replies (trigger count back at 1, "
+                         "default exposures) show it",
 }
 
 
@@ -170,6 +174,9 @@ class SimulatorServer:
             return [], True
         if name == "drop_request":
             return [], False
+        if name in ("reset", "reset_unannounced"):
+            boot = self.device.reset()
+            return (boot if name == "reset" else []), False
         if name in ("nak_checksum", "busy"):
             token = line.split(b" ", 1)[0]
             seq = int(token) if token.isdigit() and int(token) < 256 else None

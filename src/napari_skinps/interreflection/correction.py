@@ -49,6 +49,9 @@ from scipy import ndimage
 
 from .gradient_spread import (GradientSpreadParams, InterreflectionError, _curl, integrability_residual,
                               spread_gradients)
+from .albedo_extrapolation import AlbedoExtrapolationParams, acted_mask, albedo_extrapolation
+from .auto import AutoParams, auto_correction
+from .diffusion_deconvolution import DiffusionDeconvolutionParams, diffusion_deconvolution
 from .segmentation_method import SegmentationParams, grow_wrinkle_mask, segmentation_correction
 from ..reconstruction.gradients import normals_to_gradients
 from ..reconstruction.integration import INTEGRATORS, integrate
@@ -63,6 +66,7 @@ __all__ = [
     "correct_interreflection",
     "gradients_from_normals",
     "gradients_from_reconstruction",
+    "albedo_from_reconstruction",
     "channel_slope_ratios",
     "grow_wrinkle_mask",
     "method_params",
@@ -169,20 +173,23 @@ def _rms(a: np.ndarray) -> float:
 
 # ----------------------------------------------------------------------------------- methods
 def _gradient_spread(g: dict, *, valid, pixel_size_mm, integrator, labels, params: GradientSpreadParams,
-                     z_red: np.ndarray) -> tuple:
+                     z_red: np.ndarray, **_) -> tuple:
     p, q, t, iters = spread_gradients(g, pixel_size_mm=pixel_size_mm, valid=valid, params=params)
     z = integrate(p, q, method=integrator, mask=valid, pixel_size_mm=pixel_size_mm)
-    move = np.hypot(p - g["red"][0], q - g["red"][1])
-    # median move over the valid pixels, from every 4th row and column (1/16 of the pixels: the median of
-    # ≥ 10⁴ samples is within ~1 % of the full one, at a fraction of the cost of a megapixel partition)
-    sub = move[::4, ::4][valid[::4, ::4]]
-    med = float(np.median(sub if sub.size >= 10_000 else move[valid]))
-    acted = valid & (move > 3 * med) & (move > 1e-6)
+    acted = acted_mask(np.hypot(p - g["red"][0], q - g["red"][1]), valid)
     return z, p, q, acted, {"t": np.where(valid, t, np.nan).astype(np.float32), "cg_iterations": iters}
 
 
-CORRECTION_METHODS = {"segmentation": segmentation_correction, "gradient_spread": _gradient_spread}
-_PARAMS = {"segmentation": SegmentationParams, "gradient_spread": GradientSpreadParams}
+#: ``name -> method``; every method is called as ``f(g, valid=, pixel_size_mm=, integrator=, labels=, params=,
+#: z_red=, albedo=)`` and returns ``(height, p, q, acted mask, diagnostics)``. The thesis's two methods use red
+#: as their base; the others estimate the channels' bias from the three channels (they need the PS albedo).
+CORRECTION_METHODS = {"auto": auto_correction, "segmentation": segmentation_correction,
+                      "gradient_spread": _gradient_spread, "albedo_extrapolation": albedo_extrapolation,
+                      "diffusion_deconvolution": diffusion_deconvolution}
+_PARAMS = {"auto": AutoParams, "segmentation": SegmentationParams, "gradient_spread": GradientSpreadParams,
+           "albedo_extrapolation": AlbedoExtrapolationParams, "diffusion_deconvolution": DiffusionDeconvolutionParams}
+#: Methods that need the channels' PS albedo maps (``albedo=``).
+NEEDS_ALBEDO = ("albedo_extrapolation", "diffusion_deconvolution")
 
 
 # ----------------------------------------------------------------------------------- dispatcher
@@ -261,7 +268,7 @@ def method_params(method: str, params=None):
 
 
 def correct_interreflection(gradients: dict, *, method: str, pixel_size_mm: float, integrator: str = "dct",
-                            mask=None, labels=None, params=None) -> CorrectionResult:
+                            mask=None, labels=None, params=None, albedo=None) -> CorrectionResult:
     """Correct the interreflection (and subsurface) depth error of wrinkles from the red, green, blue gradients.
 
     Parameters
@@ -269,7 +276,7 @@ def correct_interreflection(gradients: dict, *, method: str, pixel_size_mm: floa
     gradients : dict of str to (p, q)
         Per channel (H, W) gradients, dimensionless, ``p = ∂z/∂x`` (x right), ``q = ∂z/∂y`` (y up), e.g. from
         :func:`gradients_from_normals`. ``"red"``, ``"green"`` and ``"blue"`` are required; others are ignored.
-    method : {"segmentation", "gradient_spread"}
+    method : {"auto", "segmentation", "gradient_spread", "albedo_extrapolation", "diffusion_deconvolution"}
         A key of :data:`CORRECTION_METHODS`.
     pixel_size_mm : float
         Pixel side on the skin (mm); the heights are in mm and all length parameters are in mm.
@@ -282,8 +289,11 @@ def correct_interreflection(gradients: dict, *, method: str, pixel_size_mm: floa
         Wrinkle pixels (``labels > 0``) for the segmentation method, e.g. a user-edited napari labels layer;
         default: :func:`napari_skinps.wrinkles.segmentation.segment_wrinkles` of the red height. Ignored by
         ``"gradient_spread"``.
-    params : SegmentationParams, GradientSpreadParams or dict, optional
+    params : SegmentationParams, GradientSpreadParams, AlbedoExtrapolationParams, ... or dict, optional
         The method's parameters (a dict is passed to the method's params class).
+    albedo : dict of str to (H, W) array_like, optional
+        The channels' PS albedo maps (red, green, blue), needed by the methods of :data:`NEEDS_ALBEDO`; with
+        ``"auto"`` without them the recommended single channel is returned.
 
     Returns
     -------
@@ -308,11 +318,19 @@ def correct_interreflection(gradients: dict, *, method: str, pixel_size_mm: floa
         raise InterreflectionError(f"unknown integrator {integrator!r}; valid: {', '.join(sorted(INTEGRATORS))}")
     params = method_params(method, params)
     g, valid, ps = _check_inputs(gradients, mask, labels, pixel_size_mm)
+    if albedo is not None:
+        albedo = {c: np.asarray(albedo[c], np.float32) for c in REQUIRED_CHANNELS if c in albedo}
+        bad = [c for c, a in albedo.items() if a.shape != valid.shape]
+        if bad:
+            raise InterreflectionError(f"albedo of {', '.join(bad)} must have the gradients' shape {valid.shape}")
+    if method in NEEDS_ALBEDO and (albedo is None or len(albedo) < len(REQUIRED_CHANNELS)):
+        raise InterreflectionError(f"method {method!r} needs the PS albedo of red, green and blue (albedo=); "
+                                   "read a reconstruction with albedo_from_reconstruction")
     t0 = time.perf_counter()
     z_red = integrate(*g["red"], method=integrator, mask=valid, pixel_size_mm=ps)
     t1 = time.perf_counter()
     z, p, q, acted, diag = CORRECTION_METHODS[method](g, valid=valid, pixel_size_mm=ps, integrator=integrator,
-                                                      labels=labels, params=params, z_red=z_red)
+                                                      labels=labels, params=params, z_red=z_red, albedo=albedo)
     t2 = time.perf_counter()
     z = np.where(valid, z, np.nan).astype(np.float32)
     z -= np.float32(np.nanmean(z, dtype=np.float64))
@@ -320,8 +338,15 @@ def correct_interreflection(gradients: dict, *, method: str, pixel_size_mm: floa
     diag.update(height_red_mm=z_red, timings_s={"integrate_red": t1 - t0, "correction": t2 - t1},
                 slope_ratio=channel_slope_ratios(g, acted & valid),
                 residual_rms_red=_rms(_curl(*g["red"])[cell]), residual_rms=_rms(_curl(p, q)[cell]))
-    record = {"method": method, "integrator": integrator, "pixel_size_mm": ps,
-              method: {k: (list(v) if isinstance(v, tuple) else v) for k, v in asdict(params).items()}}
+    def as_record(prm):
+        return {k: (list(v) if isinstance(v, tuple) else v) for k, v in asdict(prm).items()}
+
+    record = {"method": method, "integrator": integrator, "pixel_size_mm": ps, method: as_record(params)}
+    if "auto" in diag:                      # what auto chose, why, and the chosen method's parameters
+        record["auto"] = diag["auto"]
+        if diag["auto"]["chosen"] in _PARAMS:
+            chosen = diag["auto"]["chosen"]
+            record[chosen] = as_record(method_params(chosen, diag["auto"]["evidence"].get("params") or None))
     return CorrectionResult(height_mm=z, p=p, q=q, wrinkle_mask=acted, params=record, diagnostics=diag)
 
 
@@ -354,6 +379,19 @@ def gradients_from_reconstruction(rec) -> tuple[dict, np.ndarray, float | None]:
     mask = np.logical_and.reduce(masks)
     normals = {c: (rec.normals(c) if saved else rec[c].normals) for c in REQUIRED_CHANNELS}
     return gradients_from_normals(normals, mask=mask), mask, rec.pixel_size_mm
+
+
+def albedo_from_reconstruction(rec) -> dict | None:
+    """The red, green and blue PS albedo maps of a reconstruction (in memory, or ``<channel>/albedo.tif`` of a
+    folder); None when a folder lacks them."""
+    if not hasattr(rec, "masks"):
+        return {c: np.asarray(rec[c].albedo, np.float32) for c in REQUIRED_CHANNELS}
+    import tifffile
+
+    files = {c: rec.path / c / "albedo.tif" for c in REQUIRED_CHANNELS}
+    if not all(f.is_file() for f in files.values()):
+        return None
+    return {c: tifffile.imread(f).astype(np.float32) for c, f in files.items()}
 
 
 def profile_line_across_wrinkle(difference_mm, height_red_mm, *, pixel_size_mm: float,

@@ -8,6 +8,9 @@ channel's albedo and diffusion length, which are largest in red and smallest in 
 review", Phys. Med. Biol. 58, 2013). On independent path-traced renders (issue 13) the wrinkle depth ratio was
 blue > green > red under both effects, so the shortest wavelength is recommended. A corrected height from
 ``skinps correct`` is preferred over any single channel where the correction's report says it beats them.
+The one exception on the bench: a glossy surface (a white specular lobe) makes every channel too deep, blue
+most, and red is then the best channel; names alone cannot tell, the channels' PS albedos can
+(:mod:`napari_skinps.interreflection.auto`, which corrects that case instead of picking a channel).
 """
 
 from __future__ import annotations

@@ -59,7 +59,7 @@ class SegmentationParams:
 
 
 def segmentation_correction(g: dict, *, valid, pixel_size_mm, integrator, labels, params: SegmentationParams,
-                            z_red: np.ndarray) -> tuple:
+                            z_red: np.ndarray, **_) -> tuple:
     """Corrected height, gradients, acted mask and diagnostics from the checked red, green, blue gradients ``g``."""
     (pr, qr), (pg, qg), (pb, qb) = (g[c] for c in ("red", "green", "blue"))
     if labels is None:

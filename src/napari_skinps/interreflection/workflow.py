@@ -22,6 +22,7 @@ run_correction       reconstruction + settings → :class:`CorrectionRun`
 calibrate_reconstruction_weight  the segmentation weight of a reconstruction against a reference height
 write_correction     the output folder of a run
 check_correction_output  refuse an output folder before the work (a file, an input, another program's folder)
+align_outside_wrinkles  the corrected height aligned to red outside the pixels the method acted on
 assumption_warning   the warning when green/blue are not steeper than red where the method acted
 """
 
@@ -34,11 +35,10 @@ from pathlib import Path
 
 import numpy as np
 
-from ..errors import OutputWriteError
-from .correction import (CORRECTION_METHODS, CorrectionResult, InterreflectionError, correct_interreflection,
-                         gradients_from_reconstruction, method_params)
+from .correction import (CORRECTION_METHODS, CorrectionResult, InterreflectionError, albedo_from_reconstruction,
+                         correct_interreflection, gradients_from_reconstruction, method_params)
 
-__all__ = ["CorrectionRun", "CorrectionSettings", "WeightReference", "assumption_warning",
+__all__ = ["CorrectionRun", "CorrectionSettings", "WeightReference", "align_outside_wrinkles", "assumption_warning",
            "calibrate_reconstruction_weight", "check_correction_output", "run_correction", "write_correction"]
 
 
@@ -49,7 +49,9 @@ class CorrectionSettings:
     Parameters
     ----------
     method : str
-        A key of :data:`~napari_skinps.interreflection.correction.CORRECTION_METHODS`.
+        A key of :data:`~napari_skinps.interreflection.correction.CORRECTION_METHODS`; default ``"auto"``
+        (:mod:`napari_skinps.interreflection.auto`: the method the channels' disagreement supports, or the
+        least biased single channel).
     integrator : str
         ``"auto"`` (masked least squares on a partial mask, else DCT) or a key of
         :data:`~napari_skinps.reconstruction.integration.INTEGRATORS`.
@@ -66,7 +68,7 @@ class CorrectionSettings:
         Unknown method or integrator, bad parameters, ``weight_from`` with another method or with a weight.
     """
 
-    method: str = "gradient_spread"
+    method: str = "auto"
     integrator: str = "auto"
     params: dict | None = None
     weight_from: str | os.PathLike | None = None
@@ -153,20 +155,22 @@ class CorrectionRun:
         res, cal, reg = self.result, self.calibration, self.registration
         d = res.difference_mm
         wf = self.settings.weight_from
-        return {"software": {"napari-skinps": __version__}, "input": self.source, **res.params,
-                "labels": self.labels_source,
+        from ..io.privacy import export_path  # the one export policy: file names, never absolute paths
+
+        return {"software": {"napari-skinps": __version__}, "input": export_path(self.source), **res.params,
+                "labels": export_path(self.labels_source),
                 "diagnostics": {k: v for k, v in res.diagnostics.items() if not isinstance(v, np.ndarray)},
                 "calibration": None if cal is None else {
-                    "reference": self.reference_source, **cal.to_dict(),
+                    "reference": export_path(self.reference_source), **cal.to_dict(),
                     "registration": None if reg is None else reg.to_dict()},
-                "weight_from": str(Path(wf).resolve()) if wf is not None else None,
+                "weight_from": export_path(wf),
                 "wrinkle_pixels": int(res.wrinkle_mask.sum()),
                 "difference_mm": {"min": float(np.nanmin(d)), "max": float(np.nanmax(d)),
                                   "offset": float(np.nanmedian(res.height_mm - res.diagnostics["height_red_mm"] - d))}}
 
 
 def _gradients(reconstruction):
-    """``(gradients, mask, pixel size, source)`` of a reconstruction folder or in-memory reconstruction."""
+    """``(gradients, mask, pixel size, source, albedo)`` of a reconstruction folder or in-memory reconstruction."""
     if isinstance(reconstruction, (str, os.PathLike)):
         from ..io.results import read_reconstruction
 
@@ -178,7 +182,7 @@ def _gradients(reconstruction):
         where = source or "the reconstruction"
         raise InterreflectionError(f"{where}: the reconstruction has no pixel size; the correction's parameters "
                                    "are in mm (reconstruct with a calibrated pixel size)")
-    return gradients, mask, ps, source
+    return gradients, mask, ps, source, albedo_from_reconstruction(reconstruction)
 
 
 def _weight_from(path, params: dict, labels_given: bool) -> tuple[dict, list]:
@@ -235,7 +239,7 @@ def calibrate_reconstruction_weight(reconstruction, reference: WeightReference, 
     from ..reconstruction.pipeline import resolve_integrator
 
     settings = settings or CorrectionSettings(method="segmentation")
-    gradients, mask, ps, _ = _gradients(reconstruction)
+    gradients, mask, ps, _, _ = _gradients(reconstruction)
     params = {k: v for k, v in (settings.params or {}).items() if k != "weight"}
     return _calibrate(gradients, mask, ps, reference, integrator=resolve_integrator(settings.integrator, mask),
                       params=params, labels=labels, progress=progress)
@@ -251,7 +255,7 @@ def run_correction(reconstruction, settings: CorrectionSettings | None = None, *
         A ``skinps reconstruct`` folder (read with :func:`napari_skinps.io.results.read_reconstruction`) or a
         reconstruction in memory; the normals of red, green and blue and a pixel size in mm are needed.
     settings : CorrectionSettings, optional
-        Default: the gradient-spread method with its defaults.
+        Default: ``method="auto"`` with its defaults.
     labels : (H, W) array_like, optional
         Wrinkle labels (non-zero = wrinkle) for the segmentation method; default: its automatic segmentation.
     reference : WeightReference, optional
@@ -263,6 +267,7 @@ def run_correction(reconstruction, settings: CorrectionSettings | None = None, *
     Returns
     -------
     CorrectionRun
+        Its height is aligned to red outside the pixels the method acted on (:func:`align_outside_wrinkles`).
 
     Raises
     ------
@@ -283,7 +288,7 @@ def run_correction(reconstruction, settings: CorrectionSettings | None = None, *
     notes = []
     if settings.weight_from is not None:
         params, notes = _weight_from(settings.weight_from, params, labels is not None)
-    gradients, mask, ps, source = _gradients(reconstruction)
+    gradients, mask, ps, source, albedo = _gradients(reconstruction)
     integrator = resolve_integrator(settings.integrator, mask)
     calibration = registration = None
     if reference is not None:
@@ -291,11 +296,35 @@ def run_correction(reconstruction, settings: CorrectionSettings | None = None, *
                                                params=params, labels=labels)
         params["weight"] = calibration.weight
     result = correct_interreflection(gradients, method=settings.method, pixel_size_mm=ps, integrator=integrator,
-                                     mask=mask, labels=labels, params=params or None)
+                                     mask=mask, labels=labels, params=params or None, albedo=albedo)
+    result = align_outside_wrinkles(result)
     return CorrectionRun(result=result, settings=settings, integrator=integrator, calibration=calibration,
                          registration=registration, source=source, notes=tuple(notes),
                          reference_source=None if reference is None else reference.source,
                          labels_source=None if labels_source is None else str(Path(labels_source).resolve()))
+
+
+def align_outside_wrinkles(result: CorrectionResult) -> CorrectionResult:
+    """The result with its height shifted so that it equals red's, in median, outside the acted pixels.
+
+    Every method returns a zero-mean height; a method that deepens the wrinkles then lowers the mean, and
+    the whole corrected profile sat below red's (~20 µm with segmentation on the sample, issue 16). The
+    constant ``median(z_red − z)`` over the valid pixels the method did not act on (all valid pixels if it
+    acted everywhere) is added; the method's formula inside the wrinkles is unchanged. Recorded in
+    ``params["alignment"]`` (``correction.json``).
+    """
+    from dataclasses import replace
+
+    z, red = result.height_mm, result.diagnostics["height_red_mm"]
+    d = red - z
+    calm = np.isfinite(d) & ~result.wrinkle_mask
+    where = "valid pixels outside the acted (wrinkle) mask"
+    if not calm.any():
+        calm, where = np.isfinite(d), "all valid pixels (the method acted everywhere)"
+    offset = np.float32(np.median(d[calm])) if calm.any() else np.float32(0)
+    params = dict(result.params, alignment={"to": "red height (zero mean)", "where": where, "statistic": "median",
+                                            "offset_mm": float(offset)})
+    return replace(result, height_mm=(z + offset).astype(np.float32), params=params)
 
 
 def assumption_warning(run: CorrectionRun) -> str | None:
@@ -349,8 +378,7 @@ def write_correction(run: CorrectionRun, out_dir, *, overwrite: bool = False, in
     inputs : sequence of path
         Files and folders the output must not contain or replace (the reconstruction folder is added).
     """
-    import cv2
-
+    from ..io.imagefile import write_image
     from ..io.jsonio import json_text
     from ..io.native import write_height_tiff
     from ..io.output import output_folder
@@ -364,8 +392,7 @@ def write_correction(run: CorrectionRun, out_dir, *, overwrite: bool = False, in
         if "t" in res.diagnostics:
             write_height_tiff(tmp / "t.tif", res.diagnostics["t"], pixel_size_mm=ps, unit="1",
                               extra={"what": "path t"})
-        if not cv2.imwrite(str(tmp / "wrinkle_mask.png"), res.wrinkle_mask.astype(np.uint8) * 255):
-            raise OutputWriteError(f"could not write {tmp / 'wrinkle_mask.png'}")
+        write_image(tmp / "wrinkle_mask.png", res.wrinkle_mask.astype(np.uint8) * 255)
         if run.calibration is not None:
             rows = "".join(f"{r['weight']:.3f},{r['rms_um']:.3f}\n" for r in run.calibration.to_dict()["table"])
             (tmp / "weight_calibration.csv").write_text("weight,rms_wrinkle_error_um\n" + rows)

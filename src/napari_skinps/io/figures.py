@@ -25,8 +25,8 @@ from pathlib import Path
 import numpy as np
 
 from .._napari.layers import albedo_to_rgb
-from ..errors import OutputWriteError
 from ..validation.metrics import angular_error_deg, relief
+from .imagefile import write_image
 
 __all__ = ["PANEL_PX", "panel_box", "write_figures"]
 
@@ -118,8 +118,7 @@ def _write(path: Path, header: str, shape, panels: list[tuple]) -> None:
             cv2.putText(canvas, right, (cols.stop - rw, y), font, scale, (0, 0, 0), 1, cv2.LINE_AA)
     # zlib level 1 with the "up" filter: the fastest of OpenCV's PNG settings at about the default's size
     png = [cv2.IMWRITE_PNG_COMPRESSION, 1, cv2.IMWRITE_PNG_FILTER, cv2.IMWRITE_PNG_FILTER_UP]
-    if not cv2.imwrite(str(path), np.ascontiguousarray(canvas[..., ::-1]), png):
-        raise OutputWriteError(f"could not write {path}")
+    write_image(path, canvas, png)
 
 
 def write_figures(rec, folder: str | Path) -> list[str]:

@@ -2,8 +2,8 @@
 
 Strict means what any JSON parser accepts: NaN and ±inf become ``null`` (never the ``NaN`` tokens Python's
 ``json`` writes by default), numpy scalars and arrays become numbers and lists, tuples lists, paths their
-string. Anything else is refused with its type, so an unexpected object is noticed instead of written as its
-``repr``.
+string (a file name's bytes that are not UTF-8 as ``\\xff`` escapes). Anything else is refused with its
+type, so an unexpected object is noticed instead of written as its ``repr``.
 
 Public objects
 --------------
@@ -30,14 +30,16 @@ __all__ = ["json_text", "to_json_value", "write_json"]
 def to_json_value(value):
     """A copy of ``value`` that strict JSON can hold: non-finite floats → None, numpy → Python."""
     if isinstance(value, dict):
-        return {str(k): to_json_value(v) for k, v in value.items()}
+        return {_valid_text(str(k)): to_json_value(v) for k, v in value.items()}
     if isinstance(value, (list, tuple, set, frozenset)):
         return [to_json_value(v) for v in value]
     if isinstance(value, np.ndarray):
         return to_json_value(value.tolist())
     if isinstance(value, np.generic):
         value = value.item()
-    if isinstance(value, bool) or value is None or isinstance(value, str):
+    if isinstance(value, str):
+        return _valid_text(value)
+    if isinstance(value, bool) or value is None:
         return value
     if isinstance(value, int):
         return int(value)
@@ -46,8 +48,18 @@ def to_json_value(value):
     if isinstance(value, enum.Enum):
         return to_json_value(value.value)
     if isinstance(value, PurePath):
-        return str(value)
+        return _valid_text(str(value))
     raise NotSerialisableError(f"{type(value).__name__} is not JSON-serialisable: {value!r:.80}")
+
+
+def _valid_text(s: str) -> str:
+    """``s`` as valid Unicode: a file name's undecodable bytes (``os.fsdecode``'s lone surrogates, which UTF-8
+    cannot encode) become ``\\xff`` escapes instead of failing the write."""
+    try:
+        s.encode("utf-8")
+    except UnicodeEncodeError:
+        return s.encode("utf-8", "surrogateescape").decode("utf-8", "backslashreplace")
+    return s
 
 
 def json_text(value, *, indent: int | None = 2, sort_keys: bool = False) -> str:

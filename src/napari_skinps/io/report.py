@@ -2,8 +2,8 @@
 
 Public objects
 --------------
-report_rows        per-ROI rows ``{roi, group, parameter, value, unit}`` (one per ROI per number).
-wrinkle_rows       per-wrinkle rows ``{roi, label, <wrinkle columns>...}`` (one per wrinkle per member ROI).
+report_rows        per-ROI rows ``{roi, group, parameter, value, unit}`` (one per ROI per number, display units).
+wrinkle_rows       per-wrinkle rows ``{roi, label, <wrinkle columns>...}`` (one per wrinkle per member ROI; depths µm).
 report_to_dict     the JSON document (units, filter settings, ROI geometry in mm, software version, metadata).
 write_report       ``report.csv`` + ``report.json`` (+ ``report_wrinkles.csv``) next to each other, atomically.
 output_paths       the file names :func:`write_report` would write for a CSV path.
@@ -15,10 +15,12 @@ Files (see docs/measurement.md for the full schema)
 ---------------------------------------------------
 ``<stem>.csv``
     Header ``roi,group,parameter,value,unit``; value in full precision (``repr`` of the float), NaN written as
-    an empty field.
+    an empty field; in the units a researcher reads (:func:`napari_skinps.roughness.result.display`: heights
+    µm, volumes µm³/mm², ``mm²``, ``1/cm²``).
 ``<stem>_wrinkles.csv``
-    Header ``roi,label,<other columns of WRINKLE_COLUMNS>`` (names carry the unit: ``length_mm``, ``volume_mm3``);
-    one row per wrinkle per ROI it belongs to; written when the report has wrinkle labels.
+    Header ``roi,label,<other columns of WRINKLE_COLUMNS>`` (names carry the unit: ``length_mm``, ``volume_mm3``,
+    and the depths in µm ``mean_depth_um``, ``max_depth_um``); one row per wrinkle per ROI it belongs to; written
+    when the report has wrinkle labels. The JSON keeps the library's names and units (mm, schema ``/1``).
 ``<stem>.json``
     ``schema``, ``software``, ``created``, ``source``, ``pixel_size_mm``, ``shape``, ``settings`` (filters,
     segmentation), ``metadata``, ``rois`` (name, kind, ``vertices_mm``, ``vertices_px``, clipped, warnings,
@@ -26,8 +28,8 @@ Files (see docs/measurement.md for the full schema)
     the table), ``warnings``. NaN is written as ``null``.
 
 Privacy: only :data:`METADATA_FIELDS` of the acquisition metadata are written (pseudonymous subject ID, body
-site, date, device, calibration reference); free-text ``notes`` and ``extra`` fields are dropped because they may
-hold personal names.
+site, date, device, calibration file name), by :func:`napari_skinps.io.privacy.export_metadata`, the one export
+policy; free-text ``notes``, ``extra`` fields and absolute paths are dropped because they may hold personal names.
 """
 
 from __future__ import annotations
@@ -44,13 +46,14 @@ import numpy as np
 from ..errors import OutputExistsError, SkinpsError
 from .jsonio import json_text
 from .native import atomic_write
+from .privacy import EXPORT_FIELDS, export_metadata
 
 __all__ = ["METADATA_FIELDS", "SCHEMA", "ReportError", "output_paths", "report_rows", "report_to_dict",
            "wrinkle_rows", "write_report"]
 
 SCHEMA = "napari-skinps/measurement-report/1"
-#: acquisition metadata keys written to reports (never names / free text).
-METADATA_FIELDS = ("subject_id", "body_site", "date", "device", "calibration")
+#: acquisition metadata keys written to reports (never names / free text): the export policy's fields.
+METADATA_FIELDS = EXPORT_FIELDS
 CSV_FIELDS = ("roi", "group", "parameter", "value", "unit")
 
 
@@ -82,14 +85,27 @@ def _csv_value(v) -> str:
 
 def report_rows(report) -> list[dict]:
     """One dict per ROI per number: ``roi``, ``group``, ``parameter``, ``value`` (float), ``unit``."""
+    from ..roughness.result import display
+
     _check(report)
-    return [{"roi": r.name, "group": r.groups[k], "parameter": k, "value": float(v), "unit": r.units[k]}
-            for r in report.rois for k, v in r.values.items()]
+    rows = []
+    for r in report.rois:
+        for k, v in r.values.items():
+            value, unit = display(k, float(v), r.units[k])
+            rows.append({"roi": r.name, "group": r.groups[k], "parameter": k, "value": value, "unit": unit})
+    return rows
 
 
 def _wrinkle_header(report) -> list[str]:
-    """Wrinkle-table columns for the CSV (their names carry the unit: ``length_mm``, ``volume_mm3``, ...)."""
+    """Wrinkle-table columns (their names carry the unit: ``length_mm``, ``volume_mm3``, ...)."""
     return [k for k in report.wrinkles if k not in ("label", "rois")]
+
+
+def _csv_column(name: str) -> tuple[str, float]:
+    """CSV name and factor of a wrinkle column: depths in µm (``mean_depth_mm`` -> ``mean_depth_um``)."""
+    from ..roughness.result import HEIGHT_AXIS
+
+    return (name[:-3] + "_um", 1000.0) if name in HEIGHT_AXIS and name.endswith("_mm") else (name, 1.0)
 
 
 def wrinkle_rows(report) -> list[dict]:
@@ -98,19 +114,22 @@ def wrinkle_rows(report) -> list[dict]:
     t = report.wrinkles
     cols = _wrinkle_header(report)
     rows = []
+    named = {k: _csv_column(k) for k in cols}
     for i, label in enumerate(np.asarray(t.get("label", []))):
         member = str(t["rois"][i]) if "rois" in t else ""
         for roi in (member.split(";") if member else [""]):
             row = {"roi": roi, "label": int(label)}
-            row.update({k: t[k][i].item() if hasattr(t[k][i], "item") else t[k][i] for k in cols})
+            row.update({named[k][0]: (t[k][i].item() if hasattr(t[k][i], "item") else t[k][i]) * named[k][1]
+                        for k in cols})
             rows.append(row)
     return rows
 
 
-def report_to_dict(report, *, source: str | None = None) -> dict:
-    """The JSON document of a report (see the module docstring); NaN -> None."""
+def report_to_dict(report, *, source: str | None = None, include_provenance: bool = False) -> dict:
+    """The JSON document of a report (see the module docstring); NaN -> None. ``include_provenance``: the
+    acquisition metadata as stored (``--include-provenance``), not only the export policy's fields."""
     _check(report)
-    md = {k: report.metadata.get(k) for k in METADATA_FIELDS if report.metadata.get(k) not in (None, "")}
+    md = export_metadata(report.metadata, include_provenance=include_provenance)
     dx = report.pixel_size_mm
     rois = []
     for r in report.rois:
@@ -159,7 +178,8 @@ def _write_csv(tmp: Path, header, rows):
 
 
 def write_report(report, csv_path: str | os.PathLike, *, overwrite: bool = False,
-                 source: str | None = None, extra: dict | None = None) -> dict[str, Path]:
+                 source: str | None = None, extra: dict | None = None,
+                 include_provenance: bool = False) -> dict[str, Path]:
     """Write ``<stem>.csv``, ``<stem>.json`` and (with wrinkle labels) ``<stem>_wrinkles.csv``.
 
     Parameters
@@ -174,6 +194,8 @@ def write_report(report, csv_path: str | os.PathLike, *, overwrite: bool = False
     extra : dict of str to (path, callable), optional
         Further files written in the same all-or-none step: ``{key: (path, write(temporary_path))}`` (the
         ``skinps measure`` X3P and mesh).
+    include_provenance : bool
+        The full acquisition metadata in the JSON (``--include-provenance``); default the export policy's fields.
 
     Returns
     -------
@@ -198,7 +220,7 @@ def write_report(report, csv_path: str | os.PathLike, *, overwrite: bool = False
         if existing:
             raise OutputExistsError(f"{', '.join(existing)} exist(s); refusing to overwrite (pass overwrite=True / "
                                   f"--overwrite)")
-    doc = report_to_dict(report, source=source)
+    doc = report_to_dict(report, source=source, include_provenance=include_provenance)
     # every file is first written to a temporary beside its target; all are moved into place only after all
     # temporaries were written, so a failure leaves no partial report behind
     with contextlib.ExitStack() as stack:
@@ -206,7 +228,7 @@ def write_report(report, csv_path: str | os.PathLike, *, overwrite: bool = False
         _write_csv(tmps["csv"], CSV_FIELDS, report_rows(report))
         tmps["json"].write_text(json_text(doc, indent=1), encoding="utf-8")
         if "wrinkles" in tmps:
-            _write_csv(tmps["wrinkles"], ["roi", "label", *_wrinkle_header(report)],
+            _write_csv(tmps["wrinkles"], ["roi", "label", *(_csv_column(k)[0] for k in _wrinkle_header(report))],
                        wrinkle_rows(report))
         for k, (_path, write) in extra.items():
             write(tmps[k])

@@ -79,8 +79,7 @@ def read_reconstruction(path: str | os.PathLike, *, channels=None) -> SavedRecon
     ResultsError
         The folder, its report or a requested channel is missing or unreadable.
     """
-    import cv2
-
+    from .imagefile import read_image
     from .native import read_height_tiff
 
     path = Path(path)
@@ -91,8 +90,11 @@ def read_reconstruction(path: str | os.PathLike, *, channels=None) -> SavedRecon
         raise ResultsError(f"{path}: no report.json; run `skinps reconstruct` to make an output folder")
     try:
         report = json.loads(report_path.read_text())
-    except (OSError, json.JSONDecodeError) as exc:
+    except (OSError, ValueError) as exc:  # ValueError: invalid JSON or bytes that are not UTF-8
         raise ResultsError(f"{report_path}: unreadable report ({exc})") from None
+    if not isinstance(report, dict) or not isinstance(report.get("channels", {}), dict) \
+            or not isinstance(report.get("input", {}), dict):
+        raise ResultsError(f"{report_path}: not a reconstruction report ('channels' and 'input' must be objects)")
     available = list(report.get("channels", {}))
     wanted = list(available if channels is None else channels)
     missing = [c for c in wanted if c not in available or not (path / c / "height.tif").is_file()]
@@ -101,7 +103,7 @@ def read_reconstruction(path: str | os.PathLike, *, channels=None) -> SavedRecon
     heights, masks, pixel_size = {}, {}, None
     for ch in wanted:
         h, ps, _unit = read_height_tiff(path / ch / "height.tif")
-        m = cv2.imread(str(path / ch / "mask.png"), cv2.IMREAD_GRAYSCALE)
+        m = read_image(path / ch / "mask.png") if (path / ch / "mask.png").is_file() else None
         if m is None or m.shape != h.shape:
             raise ResultsError(f"{path / ch / 'mask.png'}: missing or not {h.shape[1]}×{h.shape[0]} px")
         heights[ch], masks[ch] = h, m > 0

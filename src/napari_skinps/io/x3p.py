@@ -64,6 +64,7 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import InputNotFoundError
+from .imagefile import check_memory
 from .jsonio import json_text
 from .native import ExportError, atomic_write
 
@@ -285,6 +286,14 @@ def _number(parent, name, path, default=None) -> float | None:
         raise ExportError(f"{path}: <{name}> is not a number: {s!r}") from None
 
 
+def _count(parent, name, path) -> int:
+    """A whole, finite number of points (``<SizeX>`` ...); anything else is the file's error."""
+    v = _number(parent, name, path)
+    if not math.isfinite(v) or v != int(v):
+        raise ExportError(f"{path}: <{name}> must be a whole number, got {v}")
+    return int(v)
+
+
 def _member(zf: zipfile.ZipFile, name: str, path: Path) -> bytes:
     try:
         return zf.read(name)
@@ -364,9 +373,13 @@ def read_x3p(path: str | os.PathLike, *, verify_checksums: bool = True) -> tuple
 
         r3 = _child(root, "Record3", path)
         dim = _child(r3, "MatrixDimension", path)
-        nx, ny, nz = (int(_number(dim, n, path)) for n in ("SizeX", "SizeY", "SizeZ"))
+        nx, ny, nz = (_count(dim, n, path) for n in ("SizeX", "SizeY", "SizeZ"))
         if nz != 1:
             raise ExportError(f"{path}: SizeZ = {nz} layers is not supported (expected 1)")
+        if nx < 1 or ny < 1:
+            raise ExportError(f"{path}: MatrixDimension {nx}×{ny} must be positive")
+        # the raw values, their float64 copy, the scaled heights and the mm result: before any is allocated
+        check_memory(nx * ny * (np.dtype(_X3P_DTYPES[ztype]).itemsize + 24), f"{path}: reading {nx}×{ny} points")
         link = _child(r3, "DataLink", path, required=False)
         if link is None:
             raise ExportError(f"{path}: point data embedded in main.xml (DataList) is not supported")

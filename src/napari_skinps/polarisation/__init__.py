@@ -4,7 +4,9 @@ Modules
 -------
 ::
 
+    evidence        The polarised reconstruction paths scored on the independent physics bench (issue 13).
     _lookup         The solver behind :func:`napari_skinps.polarisation.specular_shape.shape_from_specular` (private).
+    paths           Which images a polarised acquisition is reconstructed from (default: the crossed ones).
     lobe_tables     Tables of Torrance–Sparrow skin specular lobes by skin type (Qt-free): rows with their source, ...
     separation      Diffuse/specular separation and degree of polarisation from parallel and crossed analyser images.
     skin_specular   Torrance–Sparrow specular parameters of skin: one documented default, and a fit from images.

@@ -261,17 +261,19 @@ def umov_summary(fits: dict) -> list[str]:
     """One line per channel: mean P and ``P ≈ a/albedo + b (R²)``; a fit below :data:`UMOV_WEAK_R2` is marked."""
     weak = ("  — weak: the albedo varies too little over these pixels to show the Umov relation; compare regions "
             "or subjects (the table)")
-    return [f"{ch}: mean P {f.mean_dop:.3f}, P ≈ {f.a:.4g}/albedo + {f.b:.4f} (R² {f.r2:.3f})"
+    return [f"{ch}: mean P {f.mean_dop:.3f}, P ≈ {f.a:.4g}/albedo {'−' if f.b < 0 else '+'} {abs(f.b):.4f} "
+            f"(R² {f.r2:.3f})"
             + ("" if f.r2 >= UMOV_WEAK_R2 else weak) for ch, f in fits.items()]
 
 
 def polarisation_report(result: PolarisationResult, *, source) -> dict:
     """The ``report.json`` of :func:`write_polarisation` (source, pairs, invalid fractions, fits, settings)."""
     from .. import __version__
+    from ..io.privacy import export_path  # the export policy: the file name, not the user's absolute path
 
     sep, s = result.separation, result.settings
     ps = sep.source.pixel_size_mm
-    report = {"command": COMMAND, "software": {"napari-skinps": __version__}, "source": str(source),
+    report = {"command": COMMAND, "software": {"napari-skinps": __version__}, "source": export_path(source),
               "channels": list(sep.channels), "pairs": [list(p) for p in sep.pairs],
               "invalid_fractions": sep.fractions, "rois": [r.to_dict(ps) for r in result.rois],
               "umov_fit": {ch: dataclasses.asdict(f) for ch, f in result.umov.items()}}

@@ -6,6 +6,8 @@ Modules
 
     gradients           Conversions between unit surface normals and surface gradients.
     integration         Normal integration: height maps from surface gradients (p, q).
+    near_light          Near point-light (LED) PS: the LED model, leds.txt, per-pixel light fields (Quéau et al. 2018).
+    near_light_solver   The near-light PS solver: per-pixel lights from the height ↔ PS ↔ integration.
     photometric_stereo  Lambertian photometric stereo: surface normals and albedo from K images under known lights.
     pipeline            The reconstruction pipeline shared by the CLI and the napari dock: acquisition → per-channel ...
 """

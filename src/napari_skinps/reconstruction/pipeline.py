@@ -27,7 +27,6 @@ import numpy as np
 
 from .. import __version__
 from ..acquisition import CHANNELS, DERIVED_GREY, Acquisition
-from ..errors import OutputWriteError
 from .integration import INTEGRATORS, IntegrationError, integrate
 from .photometric_stereo import NormalMap, PhotometricStereoError, _check_dark_fraction, photometric_stereo
 from ..validation.metrics import angular_error_deg, height_rms, relief
@@ -83,6 +82,16 @@ class ReconstructionSettings:
         Shadow threshold in [0, 1), a fraction of each pixel's reference brightness; observations at or below it
         are rejected while at least 3 lights remain. Saturated observations are always rejected. 0 keeps every
         positive observation (the textbook estimator).
+    polarised_images : str
+        For an acquisition with parallel and crossed analyser images: which images PS uses, one of
+        :data:`~napari_skinps.polarisation.paths.POLARISED_IMAGES`; default ``"crossed"`` (the diffuse-only
+        images, the best path on the independent polarised bench, ``docs/polarisation-evidence.md``). Other
+        acquisitions ignore it.
+    near_light : sequence of LED, optional
+        ``None`` (default): distant lights (``acq.light_dirs``). Else one
+        :class:`~napari_skinps.reconstruction.near_light.LED` per image (e.g. from
+        :func:`~napari_skinps.reconstruction.near_light.read_leds_txt`): near-light PS
+        (:func:`~napari_skinps.reconstruction.near_light.near_light_ps`); the acquisition needs a pixel size.
 
     Raises
     ------
@@ -97,9 +106,16 @@ class ReconstructionSettings:
     robust: bool = False
     ps_method: str = "lsq"
     dark_fraction: float = DEFAULT_DARK_FRACTION
+    polarised_images: str = "crossed"
+    near_light: tuple | None = None
 
     def __post_init__(self):
+        from ..polarisation.paths import POLARISED_IMAGES, PolarisationError
         from .photometric_stereo import canonical_ps_method
+
+        if self.polarised_images not in POLARISED_IMAGES:
+            raise PolarisationError(f"polarised_images {self.polarised_images!r} unknown; choose one of "
+                                    f"{list(POLARISED_IMAGES)}")
 
         set_ = lambda name, value: object.__setattr__(self, name, value)  # noqa: E731 (frozen dataclass)
         if not isinstance(self.channels, str):
@@ -112,6 +128,12 @@ class ReconstructionSettings:
         set_("ps_method", "robust" if self.robust else method)
         set_("robust", self.ps_method == "robust")
         set_("dark_fraction", _check_dark_fraction(self.dark_fraction))
+        if self.near_light is not None:
+            from .near_light import LED, NearLightError
+
+            set_("near_light", tuple(self.near_light))
+            if not self.near_light or not all(isinstance(x, LED) for x in self.near_light):
+                raise NearLightError("near_light must be a non-empty sequence of LED (one per image) or None")
 
 
 @dataclass(frozen=True, eq=False)
@@ -211,7 +233,11 @@ def reconstruct(acq: Acquisition, settings: ReconstructionSettings | None = None
         options.setdefault("robust", False)
     settings = dataclasses.replace(ReconstructionSettings() if settings is None else settings, **options)
 
+    from ..polarisation.paths import is_polarised, polarised_images
+
     acq = ensure_calibrated(acq)  # the calibration the acquisition names, applied once (no-op without one)
+    source_acq, pol = acq, is_polarised(acq)
+    acq = polarised_images(acq, settings.polarised_images)  # parallel + crossed capture: the chosen images
     names = acq.resolve_channels(settings.channels)
     report = progress or (lambda msg, frac: None)
     method = settings.ps_method
@@ -219,7 +245,16 @@ def reconstruct(acq: Acquisition, settings: ReconstructionSettings | None = None
     results: dict[str, ChannelResult] = {}
     t_all = time.perf_counter()
     n_steps = 2 * len(names)
+    if settings.near_light is not None:
+        from .near_light import check_near_light, near_light_channel
+
+        check_near_light(acq, settings.near_light)
+        near_info = {}
     for i, ch in enumerate(names):
+        if settings.near_light is not None:
+            report(f"{ch}: near-light photometric stereo", (2 * i) / n_steps)
+            results[ch], near_info[ch] = near_light_channel(acq, ch, settings)
+            continue
         report(f"{ch}: photometric stereo", (2 * i) / n_steps)
         t0 = time.perf_counter()
         try:
@@ -240,8 +275,14 @@ def reconstruct(acq: Acquisition, settings: ReconstructionSettings | None = None
     report("done", 1.0)
     params = {"channels": list(names), "integrator": settings.integrator,
               "integrators_used": {ch: r.integrator for ch, r in results.items()}, "ps_method": method,
-              "dark_fraction": settings.dark_fraction, "height_unit": unit}
-    return Reconstruction(results, acq.pixel_size_mm, params, {"total": time.perf_counter() - t_all}, acq, settings)
+              "dark_fraction": settings.dark_fraction, "height_unit": unit,
+              "polarised_images": settings.polarised_images if pol else None}
+    if settings.near_light is not None:
+        from .near_light import leds_rows
+
+        params["near_light"] = {"leds_x_y_z_dx_dy_dz_mu": leds_rows(settings.near_light), "channels": near_info}
+    return Reconstruction(results, acq.pixel_size_mm, params, {"total": time.perf_counter() - t_all}, source_acq,
+                          settings)
 
 
 def evaluate(rec: Reconstruction) -> dict[str, dict]:
@@ -287,6 +328,9 @@ def summary_text(rec: Reconstruction, errors: dict | None = None) -> str:
     ps = _PS_LABEL.get(rec.parameters.get("ps_method"), rec.parameters.get("ps_method"))
     lines = [f"{len(rec.channels)} channel(s) in {rec.timings_s.get('total', 0):.2f} s — PS: {ps}, "
              f"integrator: {rec.parameters.get('integrator')}"]
+    if rec.parameters.get("near_light"):
+        leds = rec.parameters["near_light"]["leds_x_y_z_dx_dy_dz_mu"]
+        lines[0] += f", near light ({len(leds)} LEDs)"
     for ch in rec.channels:
         t = rec[ch].timings_s
         lines.append(f"{ch}: PS {1e3 * t.get('photometric_stereo', 0):.0f} ms, "
@@ -340,7 +384,8 @@ def _check_output_dir(out_dir: Path, *, overwrite: bool, protect) -> None:
 
 def write_reconstruction(rec: Reconstruction, out_dir: str | os.PathLike, *, overwrite: bool = False,
                          source: str = "", inputs=(), extra_report: dict | None = None,
-                         figures: Callable[[Reconstruction, Path], list[str]] | None = None) -> Path:
+                         figures: Callable[[Reconstruction, Path], list[str]] | None = None,
+                         include_provenance: bool = False) -> Path:
     """Write the public output layout into ``out_dir`` (see README "Output layout").
 
     ``out_dir/<channel>/normals.npy`` (H, W, 3) float32, ``albedo.tif`` float32, ``height.tif`` float32 (pixel
@@ -350,15 +395,18 @@ def write_reconstruction(rec: Reconstruction, out_dir: str | os.PathLike, *, ove
     place at the end, so a failure leaves nothing half-written. Safety: a non-empty ``out_dir`` is refused
     unless ``overwrite``; even then only a previous napari-skinps output folder is replaced (swapped out,
     then deleted), never a folder holding anything else, one of ``inputs``, or the working/home folder.
+    ``report.json`` carries the export policy's metadata (subject ID, site, date, device, file names:
+    :mod:`napari_skinps.io.privacy`); ``include_provenance=True`` (``--include-provenance``) the full record.
 
     Returns the resolved output folder.
     """
-    import cv2
     import tifffile
 
+    from ..io.imagefile import write_image
     from ..io.jsonio import json_text
     from ..io.native import write_height_tiff
     from ..io.output import output_folder
+    from ..io.privacy import export_calibration, export_metadata
 
     out_dir = Path(out_dir).resolve()
     _check_output_dir(out_dir, overwrite=overwrite, protect=inputs)  # before the work: fail fast
@@ -374,17 +422,18 @@ def write_reconstruction(rec: Reconstruction, out_dir: str | os.PathLike, *, ove
                               extra={"channel": ch, "integrator": res.integrator})
             tifffile.imwrite(d / "n_lights.tif", np.asarray(res.normal_map.n_lights, dtype=np.uint16),
                              photometric="minisblack")
-            if not cv2.imwrite(str(d / "mask.png"), res.mask.astype(np.uint8) * 255):
-                raise OutputWriteError(f"could not write {d / 'mask.png'}")
+            write_image(d / "mask.png", res.mask.astype(np.uint8) * 255)
         acq = rec.acquisition
         report = {
             "software": _versions(),
             "created": time.strftime("%Y-%m-%dT%H:%M:%S%z"),
             "input": {"source": source or acq.metadata.source, "shape": list(acq.shape),
                       "n_lights": acq.n_lights, "channels": list(acq.channels), "dtype": str(acq.images.dtype),
-                      "pixel_size_mm": acq.pixel_size_mm, "metadata": acq.metadata.to_dict()},
+                      "pixel_size_mm": acq.pixel_size_mm,
+                      "metadata": export_metadata(acq.metadata, include_provenance=include_provenance)},
             "parameters": rec.parameters,
-            "calibration": acq.metadata.extra.get("calibration_applied"),
+            "calibration": export_calibration(acq.metadata.extra.get("calibration_applied"),
+                                              include_provenance=include_provenance),
             "height_unit": rec.parameters.get("height_unit"),
             "timings_s": {"total": rec.timings_s.get("total"),
                           **{ch: r.timings_s for ch, r in rec.results.items()}},

@@ -7,6 +7,7 @@ gaussian_weights        sampled, normalised weighting function ``s(x)`` (1-D ker
 profile_filter          ISO 16610-21 profile Gaussian along the last axis; ``kind`` = lowpass/highpass/bandpass.
 areal_filter            ISO 16610-61 areal Gaussian (separable) on an (H, W) map; same kinds.
 FILTER_KINDS            registry ``kind -> f(z, w, cutoffs, pixel_size_mm, ...)`` used by both dispatchers.
+correlate_along         1-D correlation with a symmetric kernel; by FFT beyond ``FFT_TAPS`` taps (zero-padded ends).
 fit_polynomial_form     masked least-squares polynomial (total degree ``degree``) of a profile or height map.
 remove_form             subtract a fitted form; ``method`` = "plane" (degree 1) or "polynomial".
 FORM_METHODS            registry ``method -> degree policy`` used by :func:`remove_form`.
@@ -49,7 +50,7 @@ import numbers
 from itertools import combinations_with_replacement
 
 import numpy as np
-from scipy import ndimage
+from scipy import fft, ndimage
 
 from ..errors import SkinpsError
 
@@ -133,16 +134,41 @@ def gaussian_weights(cutoff_mm: float, pixel_size_mm: float, *, truncate: float 
     return s / s.sum()
 
 
+#: kernels longer than this (taps) are applied by FFT when the ends are zero-padded: the direct sum costs
+#: O(taps) per pixel (λc = 8 mm at 65 µm is 249 taps: 0.41 s per axis at 1000², by FFT 0.09 s)
+FFT_TAPS = 100
+
+
+def correlate_along(x: np.ndarray, k: np.ndarray, axis: int, mode: str) -> np.ndarray:
+    """``ndimage.correlate1d(x, k, axis, mode, cval=0)`` for a symmetric odd kernel ``k``; long kernels with
+    ``mode="constant"`` as a zero-padded FFT product along ``axis`` (correlation = convolution for a symmetric
+    kernel; scipy.fft, not scipy.signal.oaconvolve, whose import alone costs ~0.5 s per process)."""
+    if mode == "constant" and k.size > FFT_TAPS:
+        n, m = x.shape[axis], k.size // 2
+        size = fft.next_fast_len(n + k.size - 1, real=True)
+        kf = fft.rfft(k, size)
+        kf = kf.reshape([-1 if a == axis else 1 for a in range(x.ndim)])
+        full = fft.irfft(fft.rfft(x, size, axis=axis) * kf, size, axis=axis)
+        return np.take(full, np.arange(m, m + n), axis=axis)
+    return ndimage.correlate1d(x, k, axis=axis, mode=mode, cval=0.0)
+
+
 def _lowpass(z: np.ndarray, w: np.ndarray, cutoff_mm: float, pixel_size_mm: float, axes: tuple[int, ...],
              end_effect: str, truncate: float, min_weight: float) -> np.ndarray:
     """Masked normalised Gaussian convolution along ``axes`` (float64 in, float64 out, NaN where unsupported)."""
     k = gaussian_weights(cutoff_mm, pixel_size_mm, truncate=truncate)
     mode = _END_EFFECTS[end_effect]
     num = np.where(w > 0, z, 0.0)
+    uniform = bool(w.size) and w.min() == w.max()  # every weight equal: the denominator is separable
     den = w.copy()
     for ax in axes:
-        num = ndimage.correlate1d(num, k, axis=ax, mode=mode, cval=0.0)
-        den = ndimage.correlate1d(den, k, axis=ax, mode=mode, cval=0.0)
+        num = correlate_along(num, k, ax, mode)
+        if uniform:  # the filtered weight of a constant is the product of 1-D filtered ones
+            shape = [1] * w.ndim
+            shape[ax] = w.shape[ax]
+            den = den * correlate_along(np.ones(w.shape[ax]), k, 0, mode).reshape(shape)
+        else:
+            den = correlate_along(den, k, ax, mode)
     with np.errstate(invalid="ignore", divide="ignore"):
         out = num / den
     out[den < min_weight] = np.nan
@@ -349,7 +375,13 @@ def fit_polynomial_form(z, *, degree: int = 1, mask=None, pixel_size_mm: float |
     if np.count_nonzero(valid) < a.shape[1]:
         raise FilterError(f"degree {degree} needs at least {a.shape[1]} valid samples, got "
                           f"{int(np.count_nonzero(valid))}")
-    coef, *_ = np.linalg.lstsq(a[valid], z64.ravel()[valid], rcond=None)
+    av, zv = (a, z64.ravel()) if valid.all() else (a[valid], z64.ravel()[valid])
+    if degree <= 2:
+        # normal equations: a few-term Gram matrix of [-1, 1] monomials is well conditioned (cond < 1e2), and
+        # forming it costs a fraction of an SVD of the (n, terms) matrix (a plane on 1000² px: ~4x faster)
+        coef, *_ = np.linalg.lstsq(av.T @ av, av.T @ zv, rcond=None)
+    else:
+        coef, *_ = np.linalg.lstsq(av, zv, rcond=None)
     return (a @ coef).reshape(z.shape)
 
 

@@ -6,7 +6,10 @@ fractal_dimension    dispatcher ``fractal_dimension(height_mm, *, pixel_size_mm,
 FRACTAL_METHODS      registry ``name -> function``: ``"power_spectrum"``, ``"cube_counting"``.
 power_spectrum_dimension   D = (8 - β) / 2 from the radially averaged PSD ``P(f) ∝ f^-β``.
 cube_counting_dimension    D = -slope of log N(ε) vs log ε (cubes of side ε covering the surface).
-FractalResult        frozen record: D, fitted scale range (mm), R², slope, the fitted points.
+FractalResult        frozen record: D, fitted scale range (mm), R², slope, the fitted points, and ``warning``: why
+                     D is not meaningful for this map ("" when it is).
+MIN_RELIEF_RATIO     cube counting needs the surface to span >= 1 box height per box at the smallest box.
+MIN_R_SQUARED        the power-spectrum fit must be a power law (R² >= 0.9).
 
 Choosing a method. The power-spectrum method is the accurate one for self-affine (fBm-like) surfaces: on
 spectrally synthesised 512 x 512 fBm of D = 2.2, 2.5 and 2.8 (Sq 0.05 mm, 0.01 mm pixels) it recovers D within
@@ -17,6 +20,14 @@ D = 2.2 -> 2.09-2.14, D = 2.5 -> 2.19-2.26, D = 2.8 -> 2.33-2.42 (the tests: bel
 rescaling the heights to a range of 4x the lateral extent moves these to 2.21-2.23, 2.37-2.39, 2.52-2.53.
 Compare cube-counting values only between surfaces of similar amplitude measured with the same pixel size and
 box sizes.
+
+When a dimension is meaningless (``FractalResult.warning`` says why; the measurement report then gives NaN and
+the reason, never the number). Cube counting: when the surface spans less than one cube per box at the smallest
+box (``relief_ratio`` = mean height range of a box / its side < 1), ``N(ε)`` counts the boxes, not the surface,
+and D → 2 whatever the truth: at Sq 10 µm and 65 µm pixels (skin as this rig sees it) it returns 2.04 for fBm of
+D = 2.2, 2.5 and 2.8 alike (ρ = 0.01-0.07); at ρ ≈ 1 it is still 0.2-0.3 low, at ρ = 8-48 0.1-0.3 low. Power
+spectrum: when the spectrum is no power law over the fit range (R² < :data:`MIN_R_SQUARED`) or its slope gives
+a D outside 2..3 (e.g. a sinusoid, a few wrinkles on smooth skin).
 
 Both assume a full rectangle: for the power spectrum, invalid pixels are filled with the mean (0 after removal)
 before a Hann window; for cube counting, a box counts if it contains at least one valid pixel.
@@ -39,8 +50,13 @@ from scipy import fft
 
 from .result import RoughnessError, positive, valid_data
 
-__all__ = ["FRACTAL_METHODS", "FractalResult", "cube_counting_dimension", "fractal_dimension",
-           "power_spectrum_dimension"]
+__all__ = ["FRACTAL_METHODS", "MIN_RELIEF_RATIO", "MIN_R_SQUARED", "FractalResult", "cube_counting_dimension",
+           "fractal_dimension", "power_spectrum_dimension"]
+
+#: cube counting: least mean height range of a box (in box sides) at the smallest box for a meaningful D
+MIN_RELIEF_RATIO = 1.0
+#: power spectrum: least R² of the log-log fit for the spectrum to be a power law (a fractal)
+MIN_R_SQUARED = 0.9
 
 
 @dataclass(frozen=True)
@@ -62,6 +78,10 @@ class FractalResult:
         Fitted log-log slope (``-β`` for the spectrum, ``-D`` for cube counting).
     log_x, log_y : tuple of float
         The fitted points (natural logs), for plotting.
+    warning : str
+        Why D is not meaningful for this map and sampling ("" when it is; module docstring).
+    relief_ratio : float or None
+        Cube counting: mean height range of the smallest boxes divided by their side.
     """
 
     D: float
@@ -71,6 +91,8 @@ class FractalResult:
     slope: float
     log_x: tuple[float, ...]
     log_y: tuple[float, ...]
+    warning: str = ""
+    relief_ratio: float | None = None
 
 
 def _linfit(x: np.ndarray, y: np.ndarray, weight: np.ndarray | None = None) -> tuple[float, float, float]:
@@ -138,8 +160,13 @@ def power_spectrum_dimension(height_mm, *, pixel_size_mm: float, mask=None,
     lx, ly = np.log(fsum[good] / counts[good]), np.log(sums[good] / counts[good])
     # the log of a bin mean of k chi-square(2) periodogram values has variance ~1/k: weight by k
     slope, _, r2 = _linfit(lx, ly, counts[good].astype(np.float64))
-    return FractalResult(D=float((8.0 + slope) / 2.0), method="power_spectrum", scale_range_mm=(lo_mm, hi_mm),
-                         r_squared=r2, slope=slope, log_x=tuple(lx.tolist()), log_y=tuple(ly.tolist()))
+    d = (8.0 + slope) / 2.0
+    warning = ("" if r2 >= MIN_R_SQUARED and 2.0 <= d <= 3.0 else
+               f"the spectrum is no power law of a surface over {lo_mm:.3g}-{hi_mm:.3g} mm (R² = {r2:.2f}, "
+               f"need >= {MIN_R_SQUARED}; D = {d:.2f}, a surface's lies in 2..3): the surface is not self-affine")
+    return FractalResult(D=float(d), method="power_spectrum", scale_range_mm=(lo_mm, hi_mm),
+                         r_squared=r2, slope=slope, log_x=tuple(lx.tolist()), log_y=tuple(ly.tolist()),
+                         warning=warning)
 
 
 def cube_counting_dimension(height_mm, *, pixel_size_mm: float, mask=None,
@@ -183,21 +210,32 @@ def cube_counting_dimension(height_mm, *, pixel_size_mm: float, mask=None,
     sizes = np.asarray(box_sizes_px)
     if sizes.size < 3 or np.any(sizes < 1) or np.any(sizes > n_cells):
         raise RoughnessError(f"box_sizes_px needs >= 3 sizes in [1, {n_cells}] pixels, got {box_sizes_px!r}")
-    counts = []
+    counts, relief = [], []
+    full = bool(valid.all())
     for s in sizes.tolist():
         # box of s x s cells = (s + 1) x (s + 1) grid points, sharing its edge points with its neighbours
         blocks = np.lib.stride_tricks.sliding_window_view(z, (s + 1, s + 1))[::s, ::s]
         eps = s * dx
-        with warnings.catch_warnings():
-            warnings.simplefilter("ignore", RuntimeWarning)  # all-NaN boxes -> NaN, dropped below
-            zmax, zmin = np.nanmax(blocks, axis=(2, 3)), np.nanmin(blocks, axis=(2, 3))
+        if full:  # no NaN: the plain reductions (nanmax copies the blocks)
+            zmax, zmin = blocks.max(axis=(2, 3)), blocks.min(axis=(2, 3))
+        else:
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore", RuntimeWarning)  # all-NaN boxes -> NaN, dropped below
+                zmax, zmin = np.nanmax(blocks, axis=(2, 3)), np.nanmin(blocks, axis=(2, 3))
         ok = np.isfinite(zmax)
         counts.append(float(np.sum(np.floor(zmax[ok] / eps) - np.floor(zmin[ok] / eps) + 1)))
+        relief.append(float(np.mean(zmax[ok] - zmin[ok])) / eps)
     lx, ly = np.log(sizes * dx), np.log(np.asarray(counts))
     slope, _, r2 = _linfit(lx, ly)
+    rho = relief[int(np.argmin(sizes))]
+    warning = "" if rho >= MIN_RELIEF_RATIO else (
+        f"the heights span {rho:.2g} box sides per {sizes.min() * dx:.3g} mm box (need >= {MIN_RELIEF_RATIO:g}): "
+        f"so little relief against the pixel size makes cube counting count boxes, D -> 2 whatever the surface; "
+        f"use the power-spectrum D")
     return FractalResult(D=float(-slope), method="cube_counting",
                          scale_range_mm=(float(sizes.min() * dx), float(sizes.max() * dx)), r_squared=r2,
-                         slope=slope, log_x=tuple(lx.tolist()), log_y=tuple(ly.tolist()))
+                         slope=slope, log_x=tuple(lx.tolist()), log_y=tuple(ly.tolist()), warning=warning,
+                         relief_ratio=rho)
 
 
 #: name -> estimator ``f(height_mm, *, pixel_size_mm, mask=None, **options) -> FractalResult``.

@@ -27,8 +27,12 @@ Pipeline (ISO 25178-3 specification operator, per ROI = evaluation area)
    ROIs (or the caller's ``labels``), then :func:`napari_skinps.wrinkles.metrics.measure_wrinkles` on the heights.
    A wrinkle belongs to an ROI by the ``membership`` rule: ``"centroid"`` (default) -- the pixel nearest to the
    wrinkle's centroid (mean row, col of its pixels) lies in the ROI; ``"overlap"`` -- at least half of its pixels
-   lie in the ROI. Count, density (wrinkles per cm² of valid ROI area) and totals (length, volume) use the member
-   wrinkles; the area fraction is the share of the ROI's valid pixels that are wrinkle pixels (any wrinkle).
+   lie in the ROI. Count, density (wrinkles per cm² of valid ROI area) and the whole-wrinkle totals
+   ``wrinkle_total_length`` / ``wrinkle_total_volume`` use the member wrinkles, whole; the numbers clipped to the
+   ROI -- ``wrinkle_area_fraction`` (share of the ROI's valid pixels that are wrinkle pixels),
+   ``wrinkle_length_in_roi`` and ``wrinkle_volume_in_roi`` (:func:`napari_skinps.wrinkles.metrics.totals_in_region`)
+   -- count every wrinkle's pixels inside the ROI only, so a 25 mm ROI across a 48 mm wrinkle reports 25 mm in
+   the ROI and 48 mm whole.
 
 Errors: an ROI with fewer than 16 valid pixels ("all-invalid"), a cut-off larger than the shorter side of the
 bounding box of an ROI's valid pixels (names the ROI, its size and the cut-off), a labels array whose shape differs
@@ -50,7 +54,7 @@ from .. import __version__
 from ..errors import UnknownNameError
 from .filters import areal_filter, remove_form
 from .fractal import FRACTAL_METHODS, fractal_dimension
-from ..roi import ROI, roi_mask
+from ..roi import ROI, RoiMask, roi_mask
 from .result import RoughnessError
 from .areal import AREAL_FAMILIES, AREAL_PARAMETERS, areal_parameters
 from ..wrinkles.membership import MEMBERSHIP_RULES, label_geometry, wrinkle_roi_numbers
@@ -65,7 +69,8 @@ ROI_QUANTITIES = {
     "area": ("area", "mm2"), "n_valid": ("area", "px"), "valid_fraction": ("area", "%"),
     "wrinkle_count": ("wrinkles", "1"), "wrinkle_density": ("wrinkles", "1/cm2"),
     "wrinkle_area_fraction": ("wrinkles", "%"), "wrinkle_total_length": ("wrinkles", "mm"),
-    "wrinkle_total_volume": ("wrinkles", "mm3"),
+    "wrinkle_total_volume": ("wrinkles", "mm3"), "wrinkle_length_in_roi": ("wrinkles", "mm"),
+    "wrinkle_volume_in_roi": ("wrinkles", "mm3"),
 }
 for _m in FRACTAL_METHODS:
     ROI_QUANTITIES.update({f"D_{_m}": ("fractal", "1"), f"D_{_m}_r_squared": ("fractal", "1"),
@@ -223,6 +228,9 @@ def _fractal_values(sl, ok, dx, methods, name):
         try:
             fr = fractal_dimension(sl, pixel_size_mm=dx, method=m, mask=ok)
             vals = (fr.D, fr.r_squared, *fr.scale_range_mm)
+            if fr.warning:  # a number that means nothing for this map is not reported (fractal module docstring)
+                vals = (math.nan, *vals[1:])
+                warns.append(f"ROI {name!r}: D_{m} not reported (it would read {fr.D:.3f}): {fr.warning}")
         except RoughnessError as exc:
             vals = (math.nan,) * 4
             warns.append(f"ROI {name!r}: fractal dimension ({m}) not computed: {exc}")
@@ -242,13 +250,14 @@ def segment_in(z, valid, union, dx, settings, *, seeds=None):
 
 
 def _wrinkle_table(z, valid, labels, dx, settings):
-    from ..wrinkles.metrics import WRINKLE_COLUMNS, measure_wrinkles
+    from ..wrinkles.metrics import WRINKLE_COLUMNS, measure_wrinkles  # scikit-image: only when measuring wrinkles
 
     kw = {}
     if settings.wrinkle_reference_cutoff_mm is not None:
         kw["reference_cutoff_mm"] = settings.wrinkle_reference_cutoff_mm
-    cols = measure_wrinkles(np.where(valid, z, np.nan), labels, pixel_size_mm=dx, mask=valid, **kw)
-    return {k: np.asarray(v) for k, v in cols.items()}, dict(WRINKLE_COLUMNS)
+    cols, fields = measure_wrinkles(np.where(valid, z, np.nan), labels, pixel_size_mm=dx, mask=valid,
+                                    return_fields=True, **kw)
+    return {k: np.asarray(v) for k, v in cols.items()}, dict(WRINKLE_COLUMNS), fields
 
 
 def _areal_numbers(z, roi_ok, box, dx, settings, name):
@@ -289,8 +298,14 @@ def _roi_masks(rois, valid, dx, settings):
     if len(set(names)) != len(names):
         raise MeasurementError(f"ROI names must be unique, got {names}")
     out = []
+    whole = _whole_map(valid.shape).vertices_px
     for r in rois:
-        rm = roi_mask(r, valid.shape)
+        if r.kind == "rectangle" and r.vertices_px.shape == whole.shape and np.array_equal(r.vertices_px, whole):
+            # the default ROI holds every pixel centre: no polygon rasterisation (0.15-0.6 s at 1000²)
+            rm = RoiMask(r, np.ones(valid.shape, bool), valid.size, bbox=(slice(0, valid.shape[0]),
+                                                                            slice(0, valid.shape[1])))
+        else:
+            rm = roi_mask(r, valid.shape)
         n_ok = int(np.count_nonzero(rm.mask & valid))
         if n_ok < _MIN_VALID:
             raise MeasurementError(f"ROI {r.name!r} has {n_ok} valid pixel(s) of {rm.n_pixels} (NaN heights or "
@@ -355,7 +370,7 @@ def measure(height_mm, *, pixel_size_mm: float, rois=None, labels=None,
         source = settings.segmentation
         union = np.logical_or.reduce([rm.mask for rm, _ in masks])
         labels = segment_in(z, valid, union, dx, settings)
-    table, units = ({}, {}) if labels is None else _wrinkle_table(z, valid, labels, dx, settings)
+    table, units, fields = ({}, {}, None) if labels is None else _wrinkle_table(z, valid, labels, dx, settings)
     table["label"] = np.asarray(table.get("label", []), dtype=np.int64)
     units["label"] = "1"
     geometry = label_geometry(labels, table["label"]) if table["label"].size else None
@@ -372,6 +387,9 @@ def measure(height_mm, *, pixel_size_mm: float, rois=None, labels=None,
         if labels is not None:
             wv, member_ids = wrinkle_roi_numbers(rm.mask, roi_ok, labels, table, geometry, rule, values["area"])
             values.update(wv)
+            from ..wrinkles.metrics import totals_in_region
+
+            values["wrinkle_length_in_roi"], values["wrinkle_volume_in_roi"] = totals_in_region(fields, roi_ok)
             for i in member_ids:
                 members[i].append(rm.roi.name)
         units_r = {k: ROI_QUANTITIES[k][1] if k in ROI_QUANTITIES else AREAL_PARAMETERS[k] for k in values}

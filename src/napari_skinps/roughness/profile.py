@@ -2,7 +2,8 @@
 
 Public objects
 --------------
-profile_parameters    Ra, Rq, Rsk, Rku, Rp, Rv, Rz, Rt, Rdq of a roughness profile -> RoughnessResult.
+profile_parameters    Ra, Rq, Rsk, Rku, Rp, Rv, Rz, Rt, Rdq, Rsm of a roughness profile -> RoughnessResult.
+mean_element_width    Rsm of one sampling length (ISO 4287 profile elements with height / spacing discrimination).
 PROFILE_PARAMETERS    registry ``name -> unit`` of the parameters :func:`profile_parameters` returns.
 iso4288_cutoff        λc (mm) from Ra or Rz of a non-periodic profile (ISO 4288:1996 Tables 1 and 2).
 select_cutoff_iso4288 iterate filter -> measure -> table until λc is consistent (ISO 4288 clause 7 procedure).
@@ -18,6 +19,14 @@ the evaluation length is removed (for a Gaussian-filtered roughness profile this
 a common choice in profile software:
 ``dz/dx_i = (z[i+3] - 9 z[i+2] + 45 z[i+1] - 45 z[i-1] + 9 z[i-2] - z[i-3]) / (60 dx)``.
 
+Rsm (ISO 4287 §4.3.1, mean width of the profile elements; §3.2.7 element = a peak and the adjacent valley,
+§3.1.1 / its note: the default discrimination ignores peaks and valleys lower than 10 % of Rz and parts
+shorter than 1 % of the sampling length). Here an element runs from one upward mean-line crossing to the next;
+a crossing counts only once the profile has been at least ``0.1 Rz`` below and then ``0.1 Rz`` above the mean
+line (a hysteresis band: smaller excursions belong to the element they sit in), crossings are located by linear
+interpolation, and an element narrower than ``0.01 lr`` is merged with the next. Rsm is the mean width of the
+complete elements in each sampling length, averaged over the sampling lengths that hold one (NaN if none).
+
 References
 ----------
 ISO 4287:1997 Geometrical Product Specifications (GPS) -- Surface texture: Profile method -- Terms,
@@ -32,7 +41,7 @@ import numpy as np
 from .filters import profile_filter
 from .result import RoughnessError, RoughnessResult, positive, valid_data
 
-__all__ = ["ISO4288_RA_TABLE", "ISO4288_RZ_TABLE", "PROFILE_PARAMETERS", "iso4288_cutoff",
+__all__ = ["ISO4288_RA_TABLE", "ISO4288_RZ_TABLE", "PROFILE_PARAMETERS", "iso4288_cutoff", "mean_element_width",
            "profile_parameters", "select_cutoff_iso4288"]
 
 #: ISO 4288:1996 Table 1 (non-periodic profiles): (Ra lower, Ra upper] in mm -> λc in mm.
@@ -44,7 +53,9 @@ ISO4288_RZ_TABLE = ((0.025e-3, 0.1e-3, 0.08), (0.1e-3, 0.5e-3, 0.25), (0.5e-3, 1
 
 #: name -> unit of the parameters returned by :func:`profile_parameters` (in this order).
 PROFILE_PARAMETERS = {"Ra": "mm", "Rq": "mm", "Rsk": "1", "Rku": "1", "Rp": "mm", "Rv": "mm", "Rz": "mm",
-                      "Rt": "mm", "Rdq": "1"}
+                      "Rt": "mm", "Rdq": "1", "Rsm": "mm"}
+#: ISO 4287 default discrimination of profile elements: height (fraction of Rz), spacing (fraction of lr)
+RSM_HEIGHT_FRACTION, RSM_SPACING_FRACTION = 0.10, 0.01
 
 
 def iso4288_cutoff(*, Ra_mm: float | None = None, Rz_mm: float | None = None) -> float:
@@ -91,6 +102,63 @@ def _slope7(z: np.ndarray, dx: float) -> np.ndarray:
     return d
 
 
+def mean_element_width(z_mm, *, pixel_size_mm: float, rz_mm: float | None = None,
+                       height_fraction: float = RSM_HEIGHT_FRACTION,
+                       spacing_fraction: float = RSM_SPACING_FRACTION) -> float:
+    """Rsm of one sampling length: mean width (mm) of its complete profile elements (module docstring).
+
+    Parameters
+    ----------
+    z_mm : (N,) array_like
+        One sampling length of the roughness profile, heights relative to its mean line (mm); NaN = invalid.
+    pixel_size_mm : float
+        Sampling interval (mm).
+    rz_mm : float, optional
+        Rz of the sampling length for the height discrimination; default ``max Z - min Z`` of ``z_mm``.
+    height_fraction, spacing_fraction : float
+        Discrimination: peaks / valleys below ``height_fraction · Rz`` and elements narrower than
+        ``spacing_fraction · N · pixel_size_mm`` are not elements of their own (ISO 4287 defaults 10 %, 1 %).
+
+    Returns
+    -------
+    float
+        Rsm in mm; NaN when the sampling length holds no complete element.
+    """
+    z = np.asarray(z_mm, dtype=np.float64)
+    ok = np.isfinite(z)
+    if ok.sum() < 3:
+        return float("nan")
+    idx = np.flatnonzero(ok)
+    z = np.interp(np.arange(z.size), idx, z[idx])  # NaN gaps bridged linearly (no crossing invented)
+    rz = float(z.max() - z.min()) if rz_mm is None else float(rz_mm)
+    band = height_fraction * rz
+    state = np.where(z >= band, 1, np.where(z <= -band, -1, 0))
+    # hysteresis: carry the last decided state forward; the profile crosses the mean line where it turns
+    last = np.maximum.accumulate(np.where(state != 0, np.arange(z.size), -1))
+    held = np.where(last >= 0, state[np.maximum(last, 0)], 0)
+    turns = np.flatnonzero((held[1:] != held[:-1]) & (held[:-1] != 0)) + 1
+    if turns.size < 3:
+        return float("nan")
+    up = held[turns] == 1
+    sign = np.sign(z)
+    # the mean-line crossing of each turn: the last sign change (in the turn's direction) before it
+    cross = np.flatnonzero(np.diff(np.where(sign == 0, 1, sign)) != 0)
+    j = cross[np.searchsorted(cross, turns - 1, side="right") - 1]
+    x = list(j + z[j] / (z[j] - z[j + 1]))
+    up = list(up)
+    min_width = spacing_fraction * z.size
+    while len(x) > 1:  # a few crossings per sampling length: drop the narrowest peak / valley until none is
+        widths = np.diff(x)
+        k = int(np.argmin(widths))
+        if widths[k] >= min_width:
+            break
+        drop = [k, k + 1] if 0 < k < len(x) - 2 else [0 if k == 0 else len(x) - 1]  # ends: the cut-off part
+        x = [v for i, v in enumerate(x) if i not in drop]
+        up = [v for i, v in enumerate(up) if i not in drop]
+    starts = np.array([v for v, u in zip(x, up) if u])
+    return float(np.mean(np.diff(starts)) * pixel_size_mm) if starts.size > 1 else float("nan")
+
+
 def profile_parameters(profile_mm, *, pixel_size_mm: float, sampling_length_mm: float, n_sampling: int = 5,
                        mask=None, reference: str = "mean") -> RoughnessResult:
     """ISO 4287 amplitude parameters and Rdq of a roughness profile, mean over ISO 4288 sampling lengths.
@@ -116,7 +184,8 @@ def profile_parameters(profile_mm, *, pixel_size_mm: float, sampling_length_mm: 
     Returns
     -------
     RoughnessResult
-        ``Ra, Rq, Rp, Rv, Rz, Rt`` in mm, ``Rsk, Rku`` dimensionless, ``Rdq`` dimensionless (rad ~ slope);
+        ``Ra, Rq, Rp, Rv, Rz, Rt`` in mm, ``Rsk, Rku`` dimensionless, ``Rdq`` dimensionless (rad ~ slope),
+        ``Rsm`` in mm (NaN when no sampling length holds a complete profile element);
         ``settings`` holds the sampling length, n_sampling and samples per sampling length.
 
     Raises
@@ -168,9 +237,11 @@ def profile_parameters(profile_mm, *, pixel_size_mm: float, sampling_length_mm: 
     rp = np.nanmax(zs, axis=1)
     rv = -np.nanmin(zs, axis=1)
     rdq = np.sqrt(np.nanmean(slope ** 2, axis=1)) if np.isfinite(slope).any() else np.full(n_sampling, np.nan)
+    rsm = np.array([mean_element_width(zs[k], pixel_size_mm=dx, rz_mm=rp[k] + rv[k]) for k in range(n_sampling)])
     values = {"Ra": ra.mean(), "Rq": rq.mean(), "Rsk": rsk.mean(), "Rku": rku.mean(), "Rp": rp.mean(),
               "Rv": rv.mean(), "Rz": (rp + rv).mean(), "Rt": float(np.nanmax(ze) - np.nanmin(ze)),
-              "Rdq": float(np.nanmean(rdq))}
+              "Rdq": float(np.nanmean(rdq)),
+              "Rsm": float(np.nanmean(rsm)) if np.isfinite(rsm).any() else float("nan")}
     return RoughnessResult({k: float(v) for k, v in values.items()}, PROFILE_PARAMETERS,
                            {"pixel_size_mm": dx, "sampling_length_mm": lr, "n_sampling": int(n_sampling),
                             "samples_per_sampling_length": m, "evaluation_start_index": start,

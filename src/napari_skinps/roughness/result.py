@@ -4,11 +4,18 @@ Public objects
 --------------
 RoughnessResult    frozen record ``values`` (name -> float) + ``units`` (name -> unit) + ``settings``.
 RoughnessError     raised for invalid inputs (a ``ValueError``).
+display            ``(value, unit)`` of a number in the units a researcher reads (µm heights, µm³/mm² volumes,
+                   mm², 1/cm²); what the dock's tables and the report CSVs show.
+display_name       a column name without its unit suffix (``length_mm`` -> ``length``) for table headers.
 
 The parameters live beside this module: :mod:`napari_skinps.roughness.profile` (ISO 4287 / ISO 4288: Ra, Rq,
 ..., Rdq and the ISO 4288 cut-off table), :mod:`napari_skinps.roughness.areal` (ISO 25178-2: Sa ... Vvv) and
 :mod:`napari_skinps.roughness.fractal` (cube counting, power spectrum). Names are exactly those of the standards; units
-are in :attr:`RoughnessResult.units` (heights and lengths mm, ratios %, angles degrees, volumes mm³/mm²).
+are in :attr:`RoughnessResult.units` (heights and lengths mm, ratios %, angles degrees, volumes mm³/mm²),
+ASCII-spelt (``"mm3/mm2"``, ``"1/cm2"``) and unchanged in the report JSON (schema
+``napari-skinps/measurement-report/1``). Tables and CSVs show them with :func:`display`: heights (the
+height-axis parameters Sa ... Svk, Ra ... Rt, wrinkle depths) in µm and volumes per area in µm³/mm², as surfalize,
+MountainsMap and Gwyddion show them; lateral lengths (Sal, wrinkle lengths and widths) stay in mm.
 """
 
 from __future__ import annotations
@@ -23,7 +30,49 @@ import numpy as np
 
 from ..errors import SkinpsError, UnknownNameError
 
-__all__ = ["RoughnessError", "RoughnessResult"]
+__all__ = ["HEIGHT_AXIS", "RoughnessError", "RoughnessResult", "display", "display_name"]
+
+#: numbers measured along the height axis (mm internally, µm when displayed): ISO 25178-2 height and
+#: functional heights, ISO 4287 amplitudes, ISO 25178-2 Smc, and the wrinkle depths.
+HEIGHT_AXIS = frozenset({"Sa", "Sq", "Sp", "Sv", "Sz", "Sk", "Spk", "Svk", "Smc", "Ra", "Rq", "Rp", "Rv", "Rz",
+                         "Rt", "Rc", "mean_depth_mm", "max_depth_mm"})
+#: machine unit -> (factor, unit shown) for every number whatever its name (1 mm³ = 10⁹ µm³).
+_SHOWN = {"mm3/mm2": (1e9, "µm³/mm²"), "mm2": (1.0, "mm²"), "mm3": (1.0, "mm³"), "1/cm2": (1.0, "1/cm²"),
+          "mm²": (1.0, "mm²"), "mm³": (1.0, "mm³")}
+_UNIT_SUFFIXES = ("_mm3", "_mm2", "_mm", "_deg")
+
+
+def display(name: str, value: float, unit: str) -> tuple[float, str]:
+    """``(value, unit)`` of parameter ``name`` in the units a researcher reads.
+
+    Parameters
+    ----------
+    name : str
+        Parameter or wrinkle-column name (``"Sa"``, ``"Vmp"``, ``"mean_depth_mm"``).
+    value : float
+        The value in the machine ``unit``.
+    unit : str
+        Its unit as the library reports it (``"mm"``, ``"mm3/mm2"``, ``"1/cm2"``, ...).
+
+    Returns
+    -------
+    (float, str)
+        Height-axis numbers (:data:`HEIGHT_AXIS`) in mm become µm; volumes per area mm³/mm² become µm³/mm²;
+        ``mm2``, ``mm3``, ``1/cm2`` are written ``mm²``, ``mm³``, ``1/cm²``; anything else is unchanged.
+    """
+    if unit == "mm" and name in HEIGHT_AXIS:
+        return value * 1000.0, "µm"
+    factor, shown = _SHOWN.get(unit, (1.0, unit))
+    return value * factor, shown
+
+
+def display_name(name: str) -> str:
+    """``name`` without a unit suffix (``length_mm`` -> ``length``, ``volume_mm3`` -> ``volume``): a header
+    followed by the unit in brackets need not repeat it."""
+    for suffix in _UNIT_SUFFIXES:
+        if name.endswith(suffix):
+            return name[: -len(suffix)]
+    return name
 
 
 class RoughnessError(SkinpsError, ValueError):

@@ -4,6 +4,7 @@ Public objects
 --------------
 MeasurementSettings   frozen record: form removal, λs / λc cut-offs (mm), segmentation method + parameters,
                       parameter families, fractal methods, wrinkle-to-ROI membership rule.
+DEFAULT_CUTOFF_MM     the λc default, 8 mm (ISO 4288 Table 1 for skin's Ra of 10-80 µm).
 FORM_CHOICES          ``"none"``, ``"plane"``, ``"polynomial"`` (F-operator, :func:`napari_skinps.roughness.filters.remove_form`).
 SEGMENTATION_CHOICES  the names of :data:`napari_skinps.wrinkles.segmentation.SEGMENTATION_METHODS`, and ``"none"``.
 MeasurementError      raised for invalid inputs (a ``ValueError``).
@@ -25,7 +26,11 @@ from ..wrinkles.membership import MEMBERSHIP_RULES
 from .areal import AREAL_FAMILIES
 from .fractal import FRACTAL_METHODS
 
-__all__ = ["FORM_CHOICES", "SEGMENTATION_CHOICES", "MeasurementError", "MeasurementSettings", "opt_positive"]
+__all__ = ["DEFAULT_CUTOFF_MM", "FORM_CHOICES", "SEGMENTATION_CHOICES", "MeasurementError", "MeasurementSettings",
+           "opt_positive"]
+
+#: λc default (mm): ISO 4288:1996 Table 1, non-periodic profiles with 10 µm < Ra ≤ 80 µm, as skin's microrelief.
+DEFAULT_CUTOFF_MM = 8.0
 
 #: F-operator choices; ``"none"`` keeps the heights as they are.
 FORM_CHOICES = ("none", "plane", "polynomial")
@@ -63,7 +68,11 @@ class MeasurementSettings:
         λs (S-filter nesting index, mm): Gaussian low-pass removing wavelengths shorter than λs (noise).
     cutoff_mm : float or None
         λc (L-filter nesting index, mm): Gaussian high-pass removing wavelengths longer than λc (form, waviness).
-        Must not exceed the shorter side of any ROI.
+        Must not exceed the shorter side of any ROI; ``None`` = no L-filter. Default :data:`DEFAULT_CUTOFF_MM`
+        = 8 mm, ISO 4288:1996 Table 1 for skin: non-periodic profiles with 10 µm < Ra ≤ 80 µm take λc = 8 mm
+        (skin microrelief Ra ~ 10-40 µm); on the bundled forehead sample the ISO 4288 clause 7 iteration
+        (:func:`napari_skinps.roughness.profile.select_cutoff_iso4288`, Ra) settles at 8 mm on 15 of 15 rows of
+        the blue and 13 of 15 of the green height. Without it Sa is mostly the forehead's curvature.
     segmentation : str
         ``"none"`` or a method of :data:`napari_skinps.wrinkles.segmentation.SEGMENTATION_METHODS` (default "watershed").
     segmentation_params : SegmentationParams or dict or None
@@ -88,7 +97,7 @@ class MeasurementSettings:
     form: str = "plane"
     form_degree: int = 2
     short_cutoff_mm: float | None = None
-    cutoff_mm: float | None = None
+    cutoff_mm: float | None = DEFAULT_CUTOFF_MM
     segmentation: str = "watershed"
     segmentation_params: object = None
     families: tuple | None = None
@@ -106,7 +115,7 @@ class MeasurementSettings:
         lc = opt_positive("cutoff_mm (λc)", self.cutoff_mm)
         opt_positive("wrinkle_reference_cutoff_mm", self.wrinkle_reference_cutoff_mm)
         if ls is not None and lc is not None and not ls < lc:
-            raise MeasurementError(f"short_cutoff_mm (λs = {ls} mm) must be smaller than cutoff_mm (λc = {lc} mm)")
+            raise MeasurementError(f"short_cutoff_mm (λs) = {ls:g} mm must be smaller than cutoff_mm (λc) = {lc:g} mm")
         if self.segmentation not in SEGMENTATION_CHOICES:
             raise MeasurementError(f"segmentation must be one of {', '.join(SEGMENTATION_CHOICES)}, "
                                    f"got {self.segmentation!r}")

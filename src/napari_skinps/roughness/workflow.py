@@ -75,9 +75,11 @@ class HeightSource:
         return replace(self, height=height, pixel_size_mm=float(pixel_size_mm), unit="mm")
 
 
-def load_height_source(path, channel: str | None = None) -> HeightSource:
+def load_height_source(path, channel: str | None = None, *, height_unit: str | None = None) -> HeightSource:
     """Read a height TIFF (:func:`napari_skinps.io.native.write_height_tiff`), an X3P file, or a reconstruction
-    output folder (``channel``: default red, else the first; the folder's mask and metadata come along).
+    output folder (``channel``: default the one :func:`napari_skinps.interreflection.recommend.recommended_channel`
+    names -- blue > green > white > red, the least flattened by interreflection, as the dock --; only that
+    channel is read; the folder's mask and metadata come along).
 
     Raises
     ------
@@ -92,10 +94,13 @@ def load_height_source(path, channel: str | None = None) -> HeightSource:
     if path.is_dir():
         from ..io import results
 
-        rec = results.read_reconstruction(path)
-        ch = channel or ("red" if "red" in rec.channels else rec.channels[0])
-        if ch not in rec.heights:
-            raise UsageError(f"{path}: no channel {ch!r}; it has {', '.join(rec.channels)}")
+        from ..interreflection.recommend import recommended_channel
+
+        available = list(results.read_reconstruction(path, channels=()).report.get("channels", {}))
+        ch = channel or (recommended_channel(available)[0] if available else None)
+        if ch not in available:
+            raise UsageError(f"{path}: no channel {ch!r}; it has {', '.join(available) or 'none'}")
+        rec = results.read_reconstruction(path, channels=[ch])  # one channel: 1 height + mask, not all
         return HeightSource(rec.heights[ch], rec.pixel_size_mm, "mm" if rec.pixel_size_mm else "px",
                             rec.masks[ch], rec.metadata.to_dict(), f"{path.name} [{ch}]", path)
     if not path.is_file():
@@ -111,7 +116,7 @@ def load_height_source(path, channel: str | None = None) -> HeightSource:
     if suffix in (".tif", ".tiff"):
         from ..io.native import read_height_tiff
 
-        h, px, unit = read_height_tiff(path)
+        h, px, unit = read_height_tiff(path, height_unit=height_unit)  # a plain TIFF needs its unit said
         if unit not in ("mm", "px"):
             raise MeasurementError(f"{path}: heights are in {unit!r}; expected mm (or px without a pixel size)")
         return HeightSource(h, px, unit, None, {}, path.name, path)
@@ -143,6 +148,7 @@ class MeasurementOutputs:
     mesh: Path | None = None
     mesh_step: int = 1
     overwrite: bool = False
+    include_provenance: bool = False  # the full acquisition record in the JSON and X3P (io.privacy)
 
     def paths(self, *, wrinkles: bool = True) -> dict[str, Path]:
         """``{"csv", "json", ["wrinkles"], ["x3p"], ["mesh"]}`` -> the target paths."""
@@ -164,6 +170,8 @@ class MeasurementOutputs:
         FileNotFoundError, FileExistsError
             A missing output folder; an existing target without ``overwrite``.
         """
+        from ..io.output import check_not_inputs
+
         targets = list(self.paths().values())
         if self.mesh is not None and Path(self.mesh).suffix.lower() not in MESH_SUFFIXES:
             raise UsageError(f"--mesh {self.mesh}: the file must end in .ply or .stl")
@@ -172,9 +180,7 @@ class MeasurementOutputs:
         resolved = [p.resolve() for p in targets]
         if len(set(resolved)) != len(resolved):
             raise UsageError(f"outputs {', '.join(map(str, targets))}: two of them are the same file")
-        for p in inputs:
-            if Path(p).resolve() in resolved:
-                raise UsageError(f"{p}: an output would replace the input; choose another output name")
+        check_not_inputs(targets, inputs)  # io.output's one rule: not an input, nor inside an input folder
         missing = sorted({str(p.parent) for p in targets if not p.parent.is_dir()})
         if missing:
             raise InputNotFoundError(f"output folder(s) {', '.join(missing)} do not exist")
@@ -184,21 +190,23 @@ class MeasurementOutputs:
 
     def write(self, report: MeasurementReport, source: HeightSource) -> dict[str, Path]:
         """Write the report (and the X3P / mesh of ``source``) atomically; returns the files written."""
-        from ..io.report import METADATA_FIELDS, write_report
+        from ..io.privacy import export_metadata
+        from ..io.report import write_report
         from ..io.meshes import height_to_mesh, write_ply, write_stl
         from ..io.x3p import write_x3p
 
         h, px, mask = source.height, report.pixel_size_mm, source.mask
         extra = {}
         if self.x3p is not None:
-            md = {k: source.metadata[k] for k in METADATA_FIELDS if source.metadata.get(k)}
+            md = export_metadata(source.metadata, include_provenance=self.include_provenance)  # io.privacy
             extra["x3p"] = (Path(self.x3p), lambda tmp: write_x3p(tmp, h, pixel_size_mm=px, mask=mask, metadata=md,
                                                                  overwrite=True))
         if self.mesh is not None:  # built before anything is written: a failure here leaves no output
             mesh = height_to_mesh(h, pixel_size_mm=px, mask=mask, step=self.mesh_step)
             writer = write_ply if Path(self.mesh).suffix.lower() == ".ply" else write_stl
             extra["mesh"] = (Path(self.mesh), lambda tmp: writer(tmp, *mesh, overwrite=True))
-        return write_report(report, self.report, overwrite=self.overwrite, source=source.description, extra=extra)
+        return write_report(report, self.report, overwrite=self.overwrite, source=source.description, extra=extra,
+                            include_provenance=self.include_provenance)
 
 
 @dataclass(frozen=True, eq=False)
@@ -210,9 +218,9 @@ class MeasurementRun:
     written: dict = field(default_factory=dict)
 
 
-def _source(source, channel, pixel_size_mm) -> HeightSource:
+def _source(source, channel, pixel_size_mm, height_unit=None) -> HeightSource:
     if not isinstance(source, HeightSource):
-        source = load_height_source(source, channel)
+        source = load_height_source(source, channel, height_unit=height_unit)
     elif channel is not None:
         raise UsageError("channel applies to reconstruction folders, not to a height map already loaded")
     source = source.with_pixel_size(pixel_size_mm)
@@ -269,7 +277,7 @@ def detect_wrinkles(source: HeightSource, settings: MeasurementSettings = Measur
 
 def run_measurement(source, settings: MeasurementSettings = MeasurementSettings(), *, rois=None, labels=None,
                     channel: str | None = None, pixel_size_mm: float | None = None,
-                    outputs: MeasurementOutputs | None = None) -> MeasurementRun:
+                    outputs: MeasurementOutputs | None = None, height_unit: str | None = None) -> MeasurementRun:
     """Measure a height map per ROI and (optionally) write the report: the whole ``skinps measure``.
 
     Parameters
@@ -290,12 +298,14 @@ def run_measurement(source, settings: MeasurementSettings = MeasurementSettings(
         Sets / overrides the pixel size (module docstring).
     outputs : MeasurementOutputs, optional
         Files to write; checked before the measurement, written after it (all or none).
+    height_unit : str, optional
+        Unit of a plain height TIFF that carries none (``--height-unit``, :data:`napari_skinps.io.native.HEIGHT_UNITS`).
 
     Returns
     -------
     MeasurementRun
     """
-    source = _source(source, channel, pixel_size_mm)
+    source = _source(source, channel, pixel_size_mm, height_unit)
     if outputs is not None:
         outputs.check(inputs=[source.path] if source.path is not None else ())
     report = measure(source.height, pixel_size_mm=source.pixel_size_mm, rois=_rois(rois, source.pixel_size_mm),

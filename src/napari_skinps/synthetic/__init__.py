@@ -4,8 +4,10 @@ Modules
 -------
 ::
 
+    chart_photo          A realistic photograph of a ColorChecker 24 (Qt-free): the Calibration dock's sample chart.
     errors               SyntheticError (a ValueError) and SyntheticTypeError raised by the modules below.
     light_transport      Light-transport building blocks of the synthetic renderer (Qt-free, vectorised).
+    near_light           Renders under near point LEDs (1/r² falloff, emission profile) with ground truth.
     rendering            Deterministic synthetic renderer of skin height fields under distant lights (Qt-free, vectorised).
     rendering_polarised  Renders with linear polarisers on the LEDs and an analyser on the camera (parallel and crossed).
     sample               The bundled sample acquisition (Qt-free): a synthetic forehead patch rendered by :mod:`.rendering`.

@@ -15,7 +15,11 @@ subsurface_kernel            normalised radial kernel ``exp(−r/ℓ)/(2πℓ r)
 subsurface_scatter           ``(1 − f)·I + f·(K ∗ I)`` (FFT convolution)
 SubsurfaceParams             frozen record: spread scale, fraction (one or per channel), penetration depth
 PENETRATION_DEPTH_MM         penetration depth δ_c of light in skin per channel (thesis §4.2), mm
-SUBSURFACE_FRACTION          default spread fraction per channel (red 0.5, green/blue 0.1)
+SKIN_OPTICS                  measured skin σ_s', σ_a per channel (Jensen et al. 2001, Skin1), mm⁻¹
+diffusion_length_mm          1/σ_tr = 1/√(3σ_a(σ_a + σ_s')), the diffusion length (Jensen et al. 2001)
+DIFFUSION_LENGTH_MM          the default spread length per channel: 1/σ_tr of SKIN_OPTICS
+SUBSURFACE_FRACTION          default spread fraction per channel (0.5 in every channel, see below)
+SUBSURFACE_SOURCE            the citation of the defaults, written into rendered acquisitions' metadata
 
 Approximations (documented, deliberate)
 ---------------------------------------
@@ -33,12 +37,20 @@ Approximations (documented, deliberate)
   subsurface spread is applied after the bounces (the two linear operators are commuted). Checked against
   the closed-form one-bounce irradiance inside a V-groove (tests/test_light_transport.py).
 * **Subsurface scattering**: a fraction ``f`` of the diffuse exitance is spread with a normalised radial
-  profile ``K(r) ∝ exp(−r/ℓ)/r`` (the exponential fall-off of diffusion theory; mean radius ℓ), with
-  ``ℓ = scale · δ_c`` and δ_c the channel's penetration depth (thesis §4.2: red 1.6 mm, green 0.9 mm,
-  blue 0.7 mm). ``scale`` and ``f`` are illustrative, not fitted. ``f`` is given per channel by default
-  (:data:`SUBSURFACE_FRACTION`, :meth:`SubsurfaceParams.fraction_for`), after thesis §4.2 (its ref. [90]):
-  red is remitted after deep multiple scattering (spread), blue-green more at the shallow dermal–epidermal
-  interface (less spread); a single float applies one value to every channel.
+  profile ``K(r) ∝ exp(−r/ℓ)/r`` (mean radius ℓ), with ``ℓ = scale · ℓ_c``. The defaults are derived from
+  published skin optics, not chosen for an outcome: ℓ_c = 1/σ_tr, the diffusion length of the dipole model
+  (Jensen et al. 2001, eq. 5: the dipole's radial profile falls as ``exp(−σ_tr r)``, the kernel's decay),
+  from the measured σ_s', σ_a of their "Skin1" (Fig. 5; :data:`SKIN_OPTICS`): red 3.67 mm, green 1.37 mm,
+  blue 0.68 mm. The fraction is **one value for every channel**, ``f = 0.5``, so that the channels differ
+  only by their published optics. It is not derived: a homogeneous dipole spreads all the diffuse light (a
+  least-squares fit of the transfer of ``(1 − f)·δ + f·K_ℓ`` to the dipole's, η = 1.4, wavelengths
+  0.2–10 mm, gives f = 1.00 for every channel of Skin1 and Skin2), while real skin returns part of it after a
+  few scattering events in the epidermis near where it entered (layered skin, Donner & Jensen 2005), which
+  one exponential kernel cannot represent; 0.5 is the renderer's value of before 2026-12-15. With f = 1 the
+  red channel's wrinkles come out at 0.22 of their depth (green 0.40, blue 0.60; with 0.5: 0.60, 0.72,
+  0.85; the path-traced Skin1 slab of the physics bench: 0.42, 0.53, 0.60). Until 2026-12-20 the default was
+  ``ℓ = 0.5 δ_c`` (thesis §4.2 penetration depths) with fractions red 0.5, green/blue 0.1 (illustrative values
+  that made green/blue too deep, as the thesis measured).
 
 References
 ----------
@@ -60,11 +72,15 @@ import scipy.fft
 from .errors import SyntheticError
 
 __all__ = [
+    "DIFFUSION_LENGTH_MM",
     "PENETRATION_DEPTH_MM",
+    "SKIN_OPTICS",
     "SUBSURFACE_FRACTION",
+    "SUBSURFACE_SOURCE",
     "InterreflectionParams",
     "SubsurfaceParams",
     "cast_shadows",
+    "diffusion_length_mm",
     "interreflection_irradiance",
     "subsurface_kernel",
     "subsurface_scatter",
@@ -73,13 +89,27 @@ __all__ = [
 #: Penetration depth (1/e) of light in skin, thesis §4.2 (after its ref. [79]).
 PENETRATION_DEPTH_MM = {"red": 1.6, "green": 0.9, "blue": 0.7}
 
-#: Default fraction of the diffuse exitance spread under the surface, per channel. Thesis §4.2 (after its
-#: ref. [90]): red light is remitted mostly after multiple scattering in the dermis, blue-green light more by
-#: the rough dermal–epidermal interface, i.e. with little lateral spread; thesis §4.5 measures red too
-#: shallow and green/blue too deep in wrinkles. Illustrative values (not fitted to a measurement): with them
-#: the renderer reproduces that sign pattern; ``docs/interreflection-evidence.md`` shows how the results
-#: change with the green/blue fraction.
-SUBSURFACE_FRACTION = {"red": 0.5, "green": 0.1, "blue": 0.1}
+#: Measured reduced scattering σ_s' and absorption σ_a (mm⁻¹) of skin per channel: H. W. Jensen, S. R.
+#: Marschner, M. Levoy, P. Hanrahan, "A practical model for subsurface light transport", SIGGRAPH 2001,
+#: Fig. 5, "Skin1" (the same values the physics bench renders, benchmarks/physics/scenes.py).
+SKIN_OPTICS = {"red": (0.74, 0.032), "green": (0.88, 0.17), "blue": (1.01, 0.48)}
+
+
+def diffusion_length_mm(sigma_s_reduced: float, sigma_a: float) -> float:
+    """``1/σ_tr``, ``σ_tr = √(3σ_a(σ_a + σ_s'))`` (mm, from mm⁻¹): the dipole's decay length (Jensen et al. 2001)."""
+    return 1.0 / float(np.sqrt(3.0 * sigma_a * (sigma_a + sigma_s_reduced)))
+
+
+#: Default spread length ℓ_c per channel (mm): the diffusion length of :data:`SKIN_OPTICS`.
+DIFFUSION_LENGTH_MM = {c: round(diffusion_length_mm(*SKIN_OPTICS[c]), 3) for c in ("red", "green", "blue")}
+
+#: Default fraction of the diffuse exitance spread under the surface: one value for every channel (module
+#: docstring: the homogeneous dipole would give 1; layered skin returns part of the light near its entry).
+SUBSURFACE_FRACTION = {"red": 0.5, "green": 0.5, "blue": 0.5}
+#: Where the default spread comes from (written into rendered acquisitions' metadata, e.g. the bundled sample).
+SUBSURFACE_SOURCE = ("length = diffusion length 1/sigma_tr of Jensen, Marschner, Levoy & Hanrahan (2001) 'A practical "
+                     "model for subsurface light transport', SIGGRAPH, Fig. 5 Skin1 (sigma_s' 0.74/0.88/1.01, sigma_a "
+                     "0.032/0.17/0.48 per mm, red/green/blue); fraction 0.5 in every channel (not derived)")
 
 
 # ----------------------------------------------------------------------------------- parameters
@@ -117,21 +147,23 @@ class SubsurfaceParams:
     Parameters
     ----------
     scale : float
-        Mean lateral spread ℓ = ``scale`` × penetration depth.
+        Mean lateral spread ℓ = ``scale`` × the channel's length (:meth:`depth_mm`).
     fraction : float or dict
         Fraction (0–1) of the diffuse exitance that is spread; the rest leaves where it entered. A float is
         used for every channel. A dict ``{channel: fraction}`` gives one value per channel
         (:meth:`fraction_for`); it must hold red, green and blue, and white is the mean of those three unless
-        given. Default :data:`SUBSURFACE_FRACTION` (red 0.5, green and blue 0.1, after thesis §4.2;
-        illustrative, not fitted). Until 2026-12-15 the default was 0.5 for every channel.
+        given. Default :data:`SUBSURFACE_FRACTION` (0.5 in every channel: module docstring). Until 2026-12-20: red 0.5, green/blue 0.1 with ``scale`` 0.5 of the thesis's penetration
+        depths (:data:`PENETRATION_DEPTH_MM`); until 2026-12-15: 0.5 for every channel.
     penetration_depth_mm : dict, optional
-        Per channel δ (mm); default :data:`PENETRATION_DEPTH_MM`, white = mean of red, green, blue.
+        Per channel length (mm) that ``scale`` multiplies; default :data:`DIFFUSION_LENGTH_MM` (1/σ_tr of
+        Jensen et al.'s Skin1), white = mean of red, green, blue. Pass :data:`PENETRATION_DEPTH_MM` with
+        ``scale=0.5`` and ``fraction={"red": 0.5, "green": 0.1, "blue": 0.1}`` for the former default.
     truncate : float
         Kernel radius in units of ℓ (the exponential tail beyond it, e^-truncate, is dropped and the kernel
         renormalised).
     """
 
-    scale: float = 0.5
+    scale: float = 1.0
     fraction: float | dict = field(default_factory=lambda: dict(SUBSURFACE_FRACTION))
     penetration_depth_mm: dict | None = None
     truncate: float = 6.0
@@ -170,7 +202,7 @@ class SubsurfaceParams:
         return float(f[channel])
 
     def depth_mm(self, channel: str) -> float:
-        d = dict(PENETRATION_DEPTH_MM, **(self.penetration_depth_mm or {}))
+        d = dict(DIFFUSION_LENGTH_MM, **(self.penetration_depth_mm or {}))
         if channel == "white" and "white" not in d:
             return float(np.mean([d["red"], d["green"], d["blue"]]))
         return float(d[channel])

@@ -5,17 +5,17 @@ skin. Lights: distant, directions ``(K, 3)`` toward the light. Image values are 
 white Lambertian surface facing the light (see :mod:`napari_skinps.reflectance.registry`), times the light intensity;
 integer outputs scale that by the exposure and the bit depth.
 
-Image formation, per light ``k`` and channel ``c`` (albedo ρ_c, penetration depth δ_c)::
+Image formation, per light ``k`` and channel ``c`` (albedo ρ_c, diffusion length ℓ_c)::
 
     E0   = max(0, n·l_k) · lit_k                                   direct irradiance (cast shadows: lit_k)
     E    = E0 + ρ_c 𝒢[E0] + ρ_c² 𝒢²[E0] + …   (``bounces`` terms)   Lambertian interreflection
     D    = (1 − f_c) ρ_c E + f_c · K_c ∗ (ρ_c E)                      subsurface spread of the diffuse light
     I    = D + TS(n, l_k, v) · lit_k                                   + Torrance–Sparrow specular (all channels)
 
-then shot + read noise and quantisation. The subsurface fraction ``f_c`` is per channel by default
-(:data:`~napari_skinps.synthetic.light_transport.SUBSURFACE_FRACTION`: red 0.5, green and blue 0.1; thesis §4.2: red
-remitted after deep multiple scattering, blue-green more at the dermal–epidermal interface), or one value for
-all channels (:class:`~napari_skinps.synthetic.light_transport.SubsurfaceParams` ``fraction=0.5``).
+then shot + read noise and quantisation. The subsurface spread ``K_c`` is derived from published skin optics
+(:class:`~napari_skinps.synthetic.light_transport.SubsurfaceParams`): mean radius the diffusion length
+1/σ_tr of Jensen et al. 2001's measured Skin1 (red 3.67, green 1.37, blue 0.68 mm), one fraction ``f = 0.5``
+for every channel (not per channel: the channels differ only by their published optics).
 Effects can be switched off one by one; with all off, ``I = ρ_c max(0, n·l_k)`` exactly.
 
 The light-transport terms (cast shadows ``lit_k``, the interreflection gather 𝒢, the subsurface kernel
@@ -34,7 +34,7 @@ DEFAULT_ALBEDO, RENDERER     per channel skin albedo; device string of rendered 
 
 Re-exported from :mod:`napari_skinps.synthetic.light_transport`: cast_shadows, interreflection_irradiance,
 InterreflectionParams, subsurface_kernel, subsurface_scatter, SubsurfaceParams, PENETRATION_DEPTH_MM,
-SUBSURFACE_FRACTION; from
+DIFFUSION_LENGTH_MM, SKIN_OPTICS, diffusion_length_mm, SUBSURFACE_FRACTION, SUBSURFACE_SOURCE; from
 :mod:`napari_skinps.synthetic.skin_surface`: SkinSurface, SkinSurfaceParams, skin_height_field.
 
 References
@@ -54,16 +54,21 @@ import numpy as np
 from .. import __version__
 from ..acquisition import CHANNELS, Acquisition, AcquisitionMetadata, GroundTruth
 from .errors import SyntheticError, SyntheticTypeError
-from .light_transport import (PENETRATION_DEPTH_MM, SUBSURFACE_FRACTION, InterreflectionParams, SubsurfaceParams,
-                              _gradients, cast_shadows, interreflection_irradiance, subsurface_kernel, subsurface_scatter)
+from .light_transport import (DIFFUSION_LENGTH_MM, PENETRATION_DEPTH_MM, SKIN_OPTICS, SUBSURFACE_FRACTION,
+                              SUBSURFACE_SOURCE,
+                              InterreflectionParams, SubsurfaceParams, _gradients, cast_shadows, diffusion_length_mm,
+                              interreflection_irradiance, subsurface_kernel, subsurface_scatter)
 from ..reflectance import TorranceSparrowParams, torrance_sparrow
 from .skin_surface import SkinSurface, SkinSurfaceParams, skin_height_field
 
 __all__ = [
     "BIT_DEPTHS",
     "DEFAULT_ALBEDO",
+    "DIFFUSION_LENGTH_MM",
     "PENETRATION_DEPTH_MM",
+    "SKIN_OPTICS",
     "SUBSURFACE_FRACTION",
+    "SUBSURFACE_SOURCE",
     "RENDERER",
     "InterreflectionParams",
     "NoiseParams",
@@ -72,6 +77,7 @@ __all__ = [
     "SkinSurfaceParams",
     "SubsurfaceParams",
     "cast_shadows",
+    "diffusion_length_mm",
     "interreflection_irradiance",
     "light_ring",
     "normals_from_height",
@@ -359,7 +365,10 @@ def render_height_field(height_mm, *, pixel_size_mm: float, light_dirs, albedo: 
         "function": "render_height_field", "shape": [H, W], "pixel_size_mm": ps, "channels": list(channels),
         "light_dirs": dirs.round(6).tolist(), "albedo": {c: _describe(a) for c, a in alb.items()},
         "shadows": bool(shadows), "interreflection": _describe(ir) if ir else False,
-        "subsurface": _describe(sss) if sss else False, "specular": _describe(spec) if spec else False,
+        "subsurface": dict(_describe(sss), length_mm={c: round(sss.scale * sss.depth_mm(c), 4) for c in channels},
+                           fraction_per_channel={c: sss.fraction_for(c) for c in channels},
+                           source=SUBSURFACE_SOURCE) if sss else False,
+        "specular": _describe(spec) if spec else False,
         "noise": _describe(nse) if nse else False, "bit_depth": bit_depth, "exposure": ex, "seed": int(seed),
         "light_intensities": _describe(light_intensities) if light_intensities is not None else None,
     }

@@ -4,8 +4,11 @@ Modules
 -------
 ::
 
+    bench                The independent physics bench: Mitsuba 3 renders with exact truth (tests/data/physics), read
+                         with numpy only (load_bench_scene, bench_scenes, BenchScene.acquisition()).
     errors               RegistrationError, the registration's error (a SkinpsError and ValueError); the
-                         metrics' ValidationError is in metrics.
+                         metrics' ValidationError is in metrics; message_for words an error's setting as a
+                         front end spells it (CLI flag, dock field).
     metrics              Accuracy measures against ground truth: angular error of normals, residual of heights.
     reference            Accuracy against a reference device (thesis §4.6.1, §4.7.1; Tables 4.1, 4.2, 4.5–4.7).
     reference_io         Files of the reference validation: reference heights, marker files, study manifests, output folders.

@@ -44,7 +44,16 @@ HEIGHT_REMOVALS = ("none", "piston", "plane")
 
 
 class ValidationError(SkinpsError, ValueError):
-    """Invalid input to a validation measure; the message names the argument and its actual value."""
+    """Invalid input to a validation measure; the message names the argument and its actual value.
+
+    ``setting`` names the :class:`~napari_skinps.validation.workflow.ValidationSettings` field that would fix it
+    (e.g. ``"reference_pixel_size_mm"``); the message spells it so, and each front end replaces that name by its
+    own spelling (:func:`napari_skinps.validation.errors.message_for`).
+    """
+
+    def __init__(self, message: str = "", *, setting: str | None = None):
+        super().__init__(message)
+        self.setting = setting
 
 
 def angular_error_deg(normals, normals_gt, mask=None) -> np.ndarray:

@@ -22,6 +22,9 @@ compare_heights          compare a height already on the reference grid.
 SubjectValidation        one subject: registration + comparisons per (method, channel).
 validate_against_reference  register + resample + compare many heights of one subject.
 ValidationTable          per-subject rows; ``summary()`` mean and SD per group × method × channel; CSV/Markdown.
+method_label             a method as a reader names it ("photometric stereo (least squares) + DCT Poisson").
+error_map_limit_um       the symmetric colour limit ±L (µm) to show a height-error map with, never below a floor.
+ERROR_MAP_FLOOR_UM       that floor's default: the PRIMOS 4's vertical resolution, 2 µm.
 simulate_reference       a PRIMOS-like reference from a known surface (tests, benchmarks, demos).
 """
 
@@ -35,7 +38,7 @@ from .registration import Registration, RegistrationError, register
 from .registration_coarse import check_pixel_size
 from .metrics import ValidationError, height_error
 
-__all__ = ["METRICS", "HeightComparison", "SubjectValidation", "ValidationTable", "compare_heights",
+__all__ = ["ERROR_MAP_FLOOR_UM", "METRICS", "HeightComparison", "error_map_limit_um", "method_label", "SubjectValidation", "ValidationTable", "compare_heights",
            "simulate_reference", "validate_against_reference"]
 
 #: Table metrics: field name → (column title, unit factor from the stored value, number format).
@@ -44,6 +47,66 @@ METRICS = {
     "l2_normal_error": ("l2-norm normal error", 1.0, "{:.4f}"),
     "mean_angle_deg": ("mean normal angle error (°)", 1.0, "{:.2f}"),
 }
+
+#: Default floor of an error map's colour limits, µm: the PRIMOS 4's vertical resolution (thesis §4.6.1), the
+#: reference device's own noise; a smaller difference is not an error anyone can see or act on.
+ERROR_MAP_FLOOR_UM = 2.0
+
+#: How a reader names the PS estimators and the integrators (:func:`method_label`).
+PS_ESTIMATOR_LABELS = {"lsq": "least squares", "robust": "robust least squares"}
+INTEGRATOR_LABELS = {"dct": "DCT Poisson", "fft": "Frankot–Chellappa FFT", "lsq": "masked least squares"}
+
+
+def method_label(method: str, parameters: dict | None = None) -> str:
+    """A row's method as a reader names it, e.g. ``"photometric stereo (least squares) + DCT Poisson"``.
+
+    Parameters
+    ----------
+    method : str
+        ``"ps"`` (the channel heights) or a correction method's name (``"gradient_spread"``).
+    parameters : dict, optional
+        The reconstruction's parameters (``ps_method``, ``integrators_used``: a ``Reconstruction.parameters`` or
+        a report's ``"parameters"``) or a correction's record (``integrator``); without them only the method.
+    """
+    p = parameters or {}
+    used = p.get("integrators_used")
+    names = list(dict.fromkeys(used.values())) if isinstance(used, dict) and used else \
+        [p["integrator"]] if p.get("integrator") else []
+    integrators = " / ".join(INTEGRATOR_LABELS.get(n, n) for n in names)
+    if method == "ps":
+        est = p.get("ps_method")
+        head = f"photometric stereo ({PS_ESTIMATOR_LABELS.get(est, est)})" if est else "photometric stereo"
+    else:
+        head = f"{method.replace('_', ' ')} correction"
+    return f"{head} + {integrators}" if integrators else head
+
+
+def error_map_limit_um(height_error_mm, floor_um: float = ERROR_MAP_FLOOR_UM) -> float:
+    """Symmetric colour limit ±L (µm) of a signed height-error map: ``floor_um``, or ``P99.5(|e|)`` rounded up to
+    1, 2, 3, 4 or 5 × 10ᵏ µm when that is larger.
+
+    The 99.5th percentile leaves out the few worst pixels at the overlap's edge; the floor keeps a perfect
+    match (numerical noise of 10⁻³ µm) from being stretched over the whole colour map. The round limit is one a
+    reader reads at a glance, and one napari's colour bar labels at both ends.
+
+    Parameters
+    ----------
+    height_error_mm : array_like
+        The error map, mm (NaN where not compared).
+    floor_um : float
+        The smallest limit, µm (default :data:`ERROR_MAP_FLOOR_UM`; e.g. the reference device's noise).
+    """
+    if not (np.isfinite(floor_um) and floor_um > 0):
+        raise ValidationError(f"the error map's floor must be a positive number of µm, got {floor_um!r}",
+                              setting="error_map_floor_um")
+    e = np.abs(np.asarray(height_error_mm, dtype=np.float64))
+    e = e[np.isfinite(e)]
+    top = 1000.0 * float(np.percentile(e, 99.5)) if e.size else 0.0
+    if top <= floor_um:
+        return float(floor_um)
+    decade = 10.0 ** np.floor(np.log10(top))
+    # (within 0.1 %: a round error plus numerical noise keeps its round limit)
+    return float(decade * next(m for m in (1, 2, 3, 4, 5, 10) if m * decade >= top * (1 - 1e-3)))
 
 
 @dataclass(frozen=True, eq=False)

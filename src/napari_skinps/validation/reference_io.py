@@ -78,15 +78,15 @@ def read_reference(path, *, pixel_size_mm: float | None = None) -> tuple[np.ndar
 
 
 def reference_scale(file_pixel_size_mm: float | None, override_mm: float | None, *, source: str = "reference"):
-    """The reference's pixel size (mm): ``override_mm`` when given, else the file's; neither -> ValidationError.
+    """The reference's pixel size (mm): ``override_mm`` when given, else the file's; neither -> ValidationError
+    (its ``setting`` is ``"reference_pixel_size_mm"``: each front end names its own field for it).
 
     The one scale rule of the validation (``skinps validate``, the Validation dock, study manifests).
     """
     px = override_mm if override_mm is not None else file_pixel_size_mm
     if px is None:
-        raise ValidationError(f"{source}: the reference has no pixel size; pass it (--reference-pixel-size-mm MM; "
-                              "in the dock, 'reference px'; in a validate --study manifest, a "
-                              "reference_pixel_size_mm column)")
+        raise ValidationError(f"{source}: the reference has no pixel size; set reference_pixel_size_mm",
+                              setting="reference_pixel_size_mm")
     return float(px)
 
 

@@ -72,7 +72,8 @@ class ValidationSettings:
         px = self.reference_pixel_size_mm
         if px is not None and not (isinstance(px, (int, float)) and not isinstance(px, bool) and np.isfinite(px)
                                    and px > 0):
-            raise ValidationError(f"reference_pixel_size_mm must be a positive number of mm or None, got {px!r}")
+            raise ValidationError(f"reference_pixel_size_mm must be a positive number of mm or None, got {px!r}",
+                                  setting="reference_pixel_size_mm")
         for name, value, valid in (("coarse", self.coarse, COARSE_CHOICES), ("icp", self.icp, ICP_CHOICES)):
             if value not in valid:
                 raise ValidationError(f"{name} must be one of {', '.join(valid)}, got {value!r}")
@@ -196,6 +197,8 @@ def run_study(manifest, *, settings: ValidationSettings = ValidationSettings(), 
         try:
             results.append(validate_folder(e.recon_dir, e.reference, settings=own, corrected=e.corrected,
                                            markers=e.markers, subject_id=e.subject_id, group=e.group))
-        except (RegistrationError, ValidationError) as exc:
-            raise type(exc)(f"subject {e.subject_id}: {exc}") from None
+        except ValidationError as exc:
+            raise ValidationError(f"subject {e.subject_id}: {exc}", setting=exc.setting) from None
+        except RegistrationError as exc:
+            raise RegistrationError(f"subject {e.subject_id}: {exc}") from None
     return ValidationTable(tuple(r for res in results for r in res.rows())), results

@@ -3,7 +3,11 @@
 Public objects
 --------------
 WRINKLE_COLUMNS     column name -> unit of the table returned by :func:`measure_wrinkles`.
-measure_wrinkles    one row per wrinkle label, as a dict of (N,) arrays (usable as napari layer ``features``).
+measure_wrinkles    one row per wrinkle label, as a dict of (N,) arrays (usable as napari layer ``features``);
+                    with ``return_fields=True`` also the per-pixel :class:`WrinkleFields` they were summed from.
+WrinkleFields       per-pixel depth, centre line and tips of the labelled wrinkles (mm, px).
+totals_in_region    centre-line length (mm) and volume (mm³) of the wrinkles' parts inside a region: the
+                    per-ROI wrinkle numbers clipped to the ROI like its area fraction.
 wrinkle_depth       depth map (mm) below the surrounding reference surface with the wrinkles bridged.
 
 Definitions (docs/segmentation.md gives the equations): the reference surface is the ISO 16610-61 Gaussian
@@ -24,13 +28,15 @@ Thesis §2.7 and §4.6.4 (wrinkle depth and width as skin ageing markers).
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import numpy as np
 from scipy import ndimage
 
 from .skeleton import label_interiors, label_skeleton, skeleton_length_px
 from .valleys import SegmentationError, check_height, check_pixel_size, valley_depth
 
-__all__ = ["WRINKLE_COLUMNS", "measure_wrinkles", "wrinkle_depth"]
+__all__ = ["WRINKLE_COLUMNS", "WrinkleFields", "measure_wrinkles", "totals_in_region", "wrinkle_depth"]
 
 #: column -> unit of :func:`measure_wrinkles` (``"1"`` = dimensionless).
 WRINKLE_COLUMNS = {
@@ -47,6 +53,68 @@ WRINKLE_COLUMNS = {
     "centroid_row_mm": "mm",
     "centroid_col_mm": "mm",
 }
+
+
+@dataclass(frozen=True, eq=False)
+class WrinkleFields:
+    """The per-pixel fields :func:`measure_wrinkles` sums per wrinkle (kept to clip the sums to a region).
+
+    Parameters
+    ----------
+    labels : (H, W) int32 ndarray
+        Wrinkle labels on the valid pixels (0 elsewhere).
+    depth_mm : (H, W) ndarray
+        Depth below the bridged reference (mm), NaN at invalid pixels.
+    skeleton : (H, W) int32 ndarray
+        Centre lines (the label on centre-line pixels, else 0).
+    tip_distance_px : (H, W) ndarray
+        Distance to the wrinkle's boundary (px) at the centre line's true tips (ends of the whole wrinkle's
+        centre line), 0 elsewhere: a cut made by a region's border adds no tip length.
+    pixel_size_mm : float
+    """
+
+    labels: np.ndarray
+    depth_mm: np.ndarray
+    skeleton: np.ndarray
+    tip_distance_px: np.ndarray
+    pixel_size_mm: float
+
+
+def totals_in_region(fields: WrinkleFields, region) -> tuple[float, float]:
+    """Centre-line length (mm) and volume (mm³) of every wrinkle's part inside ``region``.
+
+    The length is :func:`napari_skinps.wrinkles.skeleton.skeleton_length_px` of the centre-line pixels inside
+    the region (a tip inside it adds its half width, a cut by its border adds nothing); the volume is
+    ``Σ max(D, 0)·Δx²`` over the wrinkle pixels inside it. So a 25 mm ROI across a 48 mm wrinkle reports
+    25 mm, as its area fraction counts only the wrinkle pixels inside it.
+
+    Parameters
+    ----------
+    fields : WrinkleFields
+        From ``measure_wrinkles(..., return_fields=True)``.
+    region : (H, W) bool array_like
+        The region's pixels (e.g. an ROI's valid pixels).
+
+    Returns
+    -------
+    (float, float)
+        Length in mm, volume in mm³ (0 when no wrinkle pixel lies inside).
+    """
+    region = np.asarray(region, dtype=bool)
+    dx = fields.pixel_size_mm
+    skel = np.where(region, fields.skeleton, 0)
+    length = float(skeleton_length_px(skel, int(skel.max()), inner_distance=fields.tip_distance_px)[1:].sum()) \
+        if skel.any() else 0.0
+    inside = region & (fields.labels > 0)
+    volume = float(np.sum(np.maximum(np.nan_to_num(fields.depth_mm[inside]), 0.0))) * dx * dx
+    return length * dx, volume
+
+
+def _true_tips(skel: np.ndarray, d_in: np.ndarray) -> np.ndarray:
+    """``d_in`` at the skeleton's end points (fewer than two 8-neighbours on the same centre line), else 0."""
+    on = skel > 0
+    nb = ndimage.convolve(on.astype(np.int16), np.ones((3, 3), np.int16), mode="constant") - on
+    return np.where(on & (nb <= 1), d_in, 0.0)
 
 
 def _check_labels(labels, shape) -> np.ndarray:
@@ -140,7 +208,7 @@ def _depth(z, valid, lab, dx, cutoff_mm, d_max):
 
 
 def measure_wrinkles(height_mm, labels, *, pixel_size_mm: float, mask=None,
-                     reference_cutoff_mm: float = 2.5) -> dict[str, np.ndarray]:
+                     reference_cutoff_mm: float = 2.5, return_fields: bool = False):
     """Measure every labelled wrinkle: length, widths, depths, cross-section, volume, orientation, area.
 
     Parameters
@@ -156,6 +224,8 @@ def measure_wrinkles(height_mm, labels, *, pixel_size_mm: float, mask=None,
         ROI / valid pixels (True = use); wrinkle pixels outside it are ignored.
     reference_cutoff_mm : float
         Cut-off λc (mm) of the reference surface the depths are measured from (default 2.5 mm: with the wrinkles bridged a short cut-off follows the skin form best; 5 mm overestimates depths by up to 6 % on the renderer).
+    return_fields : bool
+        Also return the :class:`WrinkleFields` (for :func:`totals_in_region`).
 
     Returns
     -------
@@ -169,7 +239,7 @@ def measure_wrinkles(height_mm, labels, *, pixel_size_mm: float, mask=None,
         ``cross_section_mm2`` ``volume / length`` (the integrated depth across the wrinkle, averaged along it);
         ``orientation_deg`` major axis of the second moments, 0° along +x (columns), counter-clockwise
         positive with y up, in (-90, 90]; ``area_mm2``; ``centroid_row_mm``/``centroid_col_mm`` in the
-        napari world frame (pixel centres at index · pixel size).
+        napari world frame (pixel centres at index · pixel size). With ``return_fields``: ``(table, fields)``.
 
     Raises
     ------
@@ -184,7 +254,10 @@ def measure_wrinkles(height_mm, labels, *, pixel_size_mm: float, mask=None,
     counts = np.bincount(lab.ravel(), minlength=n + 1)
     ids = np.flatnonzero(counts[1:]) + 1
     if ids.size == 0:
-        return {k: np.zeros(0, dtype=np.int32 if k == "label" else np.float64) for k in WRINKLE_COLUMNS}
+        empty = {k: np.zeros(0, dtype=np.int32 if k == "label" else np.float64) for k in WRINKLE_COLUMNS}
+        zero = np.zeros(z.shape)
+        fields = WrinkleFields(lab, zero, lab, zero, dx)
+        return (empty, fields) if return_fields else empty
 
     inner = label_interiors(lab)
     d_in = _inner_distance(inner)
@@ -232,5 +305,7 @@ def measure_wrinkles(height_mm, labels, *, pixel_size_mm: float, mask=None,
         "centroid_row_mm": mr[ids] * dx,
         "centroid_col_mm": mc[ids] * dx,
     }
+    if return_fields:
+        return out, WrinkleFields(lab, depth, skel, _true_tips(skel, d_in), dx)
     return out
 

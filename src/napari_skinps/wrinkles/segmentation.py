@@ -177,17 +177,19 @@ def _lines_watershed(highpass_mm, valid, p, dx):
     return valid
 
 
-def _ridge(fn):
+def _ridge(name):
     def lines(highpass_mm, valid, p, dx):
+        # looked up when used: skimage.filters loads its ridge module (and scipy.stats, ~1-2 s) on first access
+        fn = getattr(skfilters, name)
         # the ridge filters need finite input: invalid pixels get the reference level (high-pass 0)
         img = np.where(valid, highpass_mm, 0.0)
         resp = fn(img, sigmas=[s / dx for s in p.sigmas_mm], black_ridges=True, mode="reflect")
         resp = np.where(valid, resp, 0.0)
         top = resp.max()
-        frac = RIDGE_THRESHOLDS[fn.__name__] if p.ridge_threshold is None else p.ridge_threshold
+        frac = RIDGE_THRESHOLDS[name] if p.ridge_threshold is None else p.ridge_threshold
         return valid & (resp >= frac * top) if top > 0 else np.zeros_like(valid)
-    lines.__name__ = f"_lines_{fn.__name__}"
-    lines.__doc__ = f"Line-like pixels: skimage.filters.{fn.__name__} (dark ridges) >= ridge_threshold x max."
+    lines.__name__ = f"_lines_{name}"
+    lines.__doc__ = f"Line-like pixels: skimage.filters.{name} (dark ridges) >= ridge_threshold x max."
     return lines
 
 
@@ -198,9 +200,9 @@ RIDGE_THRESHOLDS = {"sato": 0.15, "frangi": 0.01, "meijering": 0.15}
 #: are its pixels whose smoothed valley depth reaches ``depth_threshold_mm``.
 SEGMENTATION_METHODS = {
     "watershed": _lines_watershed,
-    "sato": _ridge(skfilters.sato),
-    "frangi": _ridge(skfilters.frangi),
-    "meijering": _ridge(skfilters.meijering),
+    "sato": _ridge("sato"),
+    "frangi": _ridge("frangi"),
+    "meijering": _ridge("meijering"),
 }
 
 

@@ -192,15 +192,13 @@ def _scale(args, cal):
 
 def _write_acquisition(args, cal_path: Path, *, apply: bool) -> int:
     from ...calibration.workflow import calibrated_copy
-    from ...errors import UsageError
     from ...io.native import SUFFIX, load_acquisition, write_acquisition
+    from ...io.output import check_not_inputs
 
     target = Path(args.output)
     if not target.name.endswith(SUFFIX):
         target = target.with_name(target.name + SUFFIX)
-    if target.resolve() == Path(args.acquisition).resolve():
-        raise UsageError(f"-o {args.output} is the input acquisition; the raw file is never replaced — write the "
-                         "calibrated copy to another file")
+    check_not_inputs([target], [args.acquisition, cal_path])  # never over (or into) an input, even --overwrite
     out = calibrated_copy(load_acquisition(args.acquisition), cal_path, apply=apply,
                           colour_correction=apply and args.colour_correction)
     path = write_acquisition(out, args.output, overwrite=args.overwrite)

@@ -16,7 +16,7 @@ The subject ID must be a pseudonymous code (:data:`~napari_skinps.acquisition.SU
 of ``--body-site`` (accepted, not listed).
 
 On a fault or Ctrl-C the frames taken are kept as ``<name>.incomplete.skinps.tif`` (never as the output, never
-over an existing file); the command says where and exits 1 (130 for Ctrl-C).
+over an existing file); the command says where and exits 1 (130 for Ctrl-C, 143 for SIGTERM).
 """
 
 from __future__ import annotations
@@ -43,6 +43,7 @@ def _exposure(text: str) -> tuple[str, int]:
 
 def add_parser(subparsers) -> None:
     from ...hardware.camera import camera_backends
+    from ...hardware.camera_sim import DEFAULT_SIM_SETTINGS
     from ...hardware.sequence import ANALYSER_MODES, DEFAULT_ANALYSER_MODE
 
     p = subparsers.add_parser("capture", help="capture an acquisition with the LED rig (or --simulate)",
@@ -74,7 +75,8 @@ def add_parser(subparsers) -> None:
                                                     "pixel size, referenced by the acquisition; or an earlier "
                                                     ".skinps.tif whose lights and exposures are reused")
     p.add_argument("--notes", default="", help="free text saved with the acquisition (no names)")
-    p.add_argument("--size", type=int, default=256, help="simulated rig: image side in px (default 256)")
+    size = DEFAULT_SIM_SETTINGS.shape[0]  # the simulated camera's own default, as in the Capture dock
+    p.add_argument("--size", type=int, default=size, help=f"simulated rig: image side in px (default {size})")
     p.add_argument("--seed", type=int, default=0, help="simulated rig: surface seed")
     p.add_argument("-o", "--output", type=Path, required=True, help="output .skinps.tif (must not exist)")
 
@@ -140,10 +142,14 @@ def run(args) -> int:
         except CaptureError as exc:
             print(f"skinps: error: {exc}", file=sys.stderr)
             return 1
-        except KeyboardInterrupt as exc:
+        except KeyboardInterrupt as exc:  # Ctrl-C, or SIGTERM (cli.app raises it as a KeyboardInterrupt too)
+            from ..app import Terminated
+
             error = getattr(exc, "capture_error", None)
-            print(f"skinps: interrupted: {error or 'nothing was written'}", file=sys.stderr)
-            return 130
+            term = isinstance(exc, Terminated)
+            print(f"skinps: {'terminated (SIGTERM)' if term else 'interrupted'}: {error or 'nothing was written'}",
+                  file=sys.stderr)
+            return 143 if term else 130
     for warning in result.warnings:
         print(f"skinps: warning: {warning}", file=sys.stderr)
     per_frame = ", ".join(f"{f.frame_s * 1e3:.1f}" for f in result.frames)

@@ -1,4 +1,4 @@
-"""``skinps correct RECON_DIR --method segmentation|gradient_spread -o DIR``: interreflection correction.
+"""``skinps correct RECON_DIR [--method auto|segmentation|gradient_spread|...] -o DIR``: interreflection correction.
 
 Reads a reconstruction output folder (red, green and blue channels), runs
 :func:`napari_skinps.interreflection.workflow.run_correction` (as the Interreflection dock does) and writes with
@@ -9,7 +9,9 @@ non-empty folder is refused, or with ``--overwrite`` replaced if it is a previou
 ``difference.tif``        corrected − red height, float32 mm (negative = deepened; 0 where the method did not act)
 ``wrinkle_mask.png``      where the method acted (255), 8-bit
 ``t.tif``                 gradient spread only: the chosen path parameter per pixel (0 = red, 1 = green)
-``correction.json``       input, method, parameters, diagnostics (residuals, slope ratios, timings), version
+``correction.json``       input, method (with ``auto``: what was chosen, why, and the evidence), parameters,
+                          the alignment to red outside the wrinkles, diagnostics (residuals, slope ratios,
+                          timings), version
 ``weight_calibration.csv`` with ``--calibrate``: the RMS wrinkle error per tried weight
 
 The segmentation weight w (``T = (1 − w)·g_red + w·(g_green + g_blue)/2``, ½ in the thesis) can be calibrated
@@ -36,8 +38,12 @@ def add_parser(subparsers):
     p = subparsers.add_parser("correct", help="interreflection correction of a red/green/blue reconstruction",
                               description=__doc__.split("\n\n")[0], parents=[quiet_parent()])
     p.add_argument("recon_dir", metavar="RECON_DIR", help="reconstruction output folder (skinps reconstruct)")
-    p.add_argument("--method", required=True, choices=sorted(CORRECTION_METHODS),
-                   help="segmentation (thesis §4.6.3) or gradient_spread (§4.7.3)")
+    p.add_argument("--method", default=CorrectionSettings.method, choices=sorted(CORRECTION_METHODS),
+                   help="auto (default: the method the channels' disagreement supports, or the least biased "
+                   "channel; correction.json says which and why), segmentation (thesis §4.6.3), gradient_spread "
+                   "(§4.7.3), albedo_extrapolation (interreflection: scaled normals extrapolated to zero albedo), "
+                   "diffusion_deconvolution (subsurface: the least blurred channel deconvolved by a transfer "
+                   "estimated from the three)")
     p.add_argument("--integrator", default=CorrectionSettings.integrator, choices=INTEGRATOR_CHOICES,
                    help="auto (lsq on a partial mask, else dct) or an integrator of the registry")
     p.add_argument("--labels", metavar="IMAGE", help="wrinkle labels/mask image (non-zero = wrinkle) for the "
@@ -154,6 +160,8 @@ def run(args) -> int:
         say(f"calibrated weight w = {cal.weight:.2f}: RMS wrinkle error {1e3 * cal.rms_at(cal.weight):.2f} µm "
             f"(w = 0.5: {1e3 * cal.rms_at(0.5):.2f} µm, red: {1e3 * cal.rms_at(0.0):.2f} µm) on {cal.n_pixels} px")
     record = corr.record
+    if "auto" in record:
+        say(f"auto chose {record['auto']['chosen']}: {record['auto']['reason']}")
     if not args.quiet:
         print(f"{args.method}: corrected height written to {out} ({record['wrinkle_pixels']} wrinkle px, depth change "
               f"{1e3 * record['difference_mm']['min']:.1f} µm … {1e3 * record['difference_mm']['max']:.1f} µm)")

@@ -31,6 +31,7 @@ def run(args) -> int:
 
     from ...errors import UsageError
     from ...io.native import atomic_write
+    from ...io.output import check_not_inputs
     from ...polarisation.lobe_tables import read_fit_manifest, specular_table_from_fits, write_specular_table
 
     if args.output.suffix.lower() != ".csv":
@@ -38,6 +39,7 @@ def run(args) -> int:
     if args.output.resolve() == args.manifest.resolve():
         raise UsageError(f"--output {args.output} is the manifest itself; choose another file")
     md = args.output.with_suffix(".md")
+    check_not_inputs([md], [args.manifest])  # the Markdown beside it must not be the manifest either
     for path in (args.output, md):
         if path.exists() and not args.overwrite:
             raise OutputExistsError(f"{path} exists; refusing to overwrite it (--overwrite)")

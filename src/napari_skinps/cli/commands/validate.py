@@ -20,7 +20,7 @@ from ...errors import UsageError
 
 def add_parser(subparsers) -> None:
     from ...validation.workflow import COARSE_CHOICES, ICP_CHOICES, ValidationSettings
-    from ..app import add_mm_option, quiet_parent
+    from ..app import add_mm_option, add_provenance_option, quiet_parent
 
     defaults = ValidationSettings()
 
@@ -48,6 +48,7 @@ def add_parser(subparsers) -> None:
                    help=f"ICP variant (default {defaults.icp}; point_to_point is rigid)")
     p.add_argument("--rigid", action="store_true", help="ICP without lateral scale (6 degrees of freedom)")
     p.add_argument("--overwrite", action="store_true", help="replace an existing output folder")
+    add_provenance_option(p)
 
 
 def _corrected(items) -> dict:
@@ -60,7 +61,27 @@ def _corrected(items) -> dict:
     return out
 
 
+#: How this command spells the settings a library error names (validation.errors.message_for).
+SETTING_FLAGS = {"reference_pixel_size_mm": "--reference-pixel-size-mm MM"}
+#: ... in study mode, where a manifest column can supply it too.
+STUDY_SETTING_FLAGS = {"reference_pixel_size_mm": "--reference-pixel-size-mm MM (or a reference_pixel_size_mm "
+                                                  "column in the manifest)"}
+
+
 def run(args) -> int:
+    from ...validation.errors import message_for
+    from ...validation.metrics import ValidationError
+
+    try:
+        return _run(args)
+    except ValidationError as exc:
+        if exc.setting is None:
+            raise
+        flags = STUDY_SETTING_FLAGS if args.study is not None else SETTING_FLAGS
+        raise ValidationError(message_for(exc, flags)) from None
+
+
+def _run(args) -> int:
     from ...validation.reference import ValidationTable
     from ...validation.reference_io import check_output_dir, read_manifest, write_study, write_subject_validation
     from ...validation.workflow import ValidationSettings, run_study, validate_folder
@@ -93,7 +114,10 @@ def run(args) -> int:
     result = validate_folder(args.path, args.reference, settings=settings, include_ps="ps" in methods,
                              corrected={m: corrected[m] for m in methods if m != "ps"}, markers=args.markers,
                              progress=progress)
-    source = {"recon_dir": str(args.path), "reference": str(args.reference)}
+    from ...io.privacy import export_path  # the export policy: file names, not the user's absolute paths
+
+    keep = {"include_provenance": args.include_provenance}
+    source = {"recon_dir": export_path(args.path, **keep), "reference": export_path(args.reference, **keep)}
     write_subject_validation(result, args.output, overwrite=args.overwrite, source=source, inputs=inputs)
     print(ValidationTable(tuple(result.rows())).to_markdown())
     reg = result.registration
