@@ -247,13 +247,10 @@ def detect_chart(image, *, working_width: int = 1440, refine: bool = True) -> np
 
 
 def _implausible(img: np.ndarray, corners: np.ndarray) -> str | None:
-    """Why the patches at ``corners`` are not a ColorChecker's, or None.
+    """Why the patches at ``corners`` are not a ColorChecker's, or None (a wrong placement is worse than none).
 
-    The widened aspect range lets the detector accept grids shifted by a cell or turned (2 of 36 oblique test
-    charts): a wrong placement is worse than none, so the sampled patches must look like the chart. Two checks
-    that hold for any camera and white balance: the neutral row (patches 19–24, white to black) darkens in
-    every channel, and the patches' brightness ranks like the reference's (Spearman ρ ≥ 0.9; measured ρ = 1.0
-    on every correct placement, 0.15–0.88 on misplaced ones).
+    For any camera and white balance: the neutral row (patches 19–24) darkens in every channel, and brightness
+    ranks like the reference's (Spearman ρ ≥ 0.9: 1.0 placed right, 0.15–0.88 a cell or more off).
     """
     from scipy.stats import spearmanr
 
