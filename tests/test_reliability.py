@@ -408,3 +408,21 @@ def test_an_x3p_declaring_a_huge_grid_is_refused_before_reading(tmp_path):
     # 2e10 float64 points: 8 bytes + 24 bytes of working copies each = 640 GB, refused from the XML alone
     with pytest.raises(imagefile.InsufficientMemoryError, match=r"200000×100000 points needs about 640 GB"):
         read_x3p(tmp_path / "big.x3p", verify_checksums=False)
+
+
+def test_library_reconstruct_refuses_a_job_that_does_not_fit(monkeypatch):
+    """The dock and library callers get the same check as the CLI: an acquisition already in memory whose
+    working arrays (2 float32 stacks of one channel + 12 float32 maps per channel) exceed what is available."""
+    from napari_skinps.reconstruction.pipeline import reconstruct
+    from napari_skinps.synthetic.rendering import SkinSampleSettings, render_skin_sample
+
+    acq = render_skin_sample(SkinSampleSettings(shape=(64, 64), pixel_size_mm=0.1, seed=1))
+    k, h, w = acq.images.shape[:3]
+    need = 2 * k * h * w * 4 + 12 * 3 * h * w * 4  # red, green, blue
+    monkeypatch.setattr(imagefile, "_ALWAYS_AVAILABLE", 0)
+    monkeypatch.setattr(imagefile, "available_memory", lambda: need - 1)
+    with pytest.raises(imagefile.InsufficientMemoryError, match=r"reconstructing .* 64×64 px × 3 channel"):
+        reconstruct(acq, channels=("red", "green", "blue"))
+    monkeypatch.setattr(imagefile, "available_memory", lambda: need + 1)
+    rec = reconstruct(acq, channels=("red", "green", "blue"))
+    assert rec.channels == ("red", "green", "blue")

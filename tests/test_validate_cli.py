@@ -153,3 +153,26 @@ def test_reference_pixel_size_option_supplies_a_npy_scale(study, capsys):
     assert reg["rotation_deg"] == pytest.approx(10.0, abs=0.2)  # the reference was simulated rotated by 10°
     _, err_px, _ = read_height_tiff(out / "errors" / "ps_red_height_error_mm.tif")
     assert err_px == pytest.approx(RPS)
+
+
+def test_plain_reference_tiff_needs_its_height_unit(study, capsys):
+    """Issue 14/15: a profilometer export (a plain float TIFF in µm, no unit, no pixel size) is refused until
+    --height-unit says its unit, then compared in mm: the registration finds the simulated 10° rotation."""
+    import tifffile
+
+    ref = read_height_tiff(study / "ref10.tif")[0]
+    tifffile.imwrite(study / "plain_um.tif", (ref * 1000.0).astype(np.float32))  # µm, no metadata
+    out = study / "plain"
+    args = ["validate", str(study / "recon"), str(study / "plain_um.tif"), "-o", str(out), "-q", "--channel", "red",
+            "--reference-pixel-size-mm", str(RPS)]
+    assert cli.main(args) == 1
+    err = capsys.readouterr().err
+    assert "plain_um.tif" in err and "--height-unit" in err and not out.exists()
+    assert cli.main(args + ["--height-unit", "um"]) == 0, capsys.readouterr().err
+    reg = json.loads((out / "registration.json").read_text())["registration"]
+    assert reg["rotation_deg"] == pytest.approx(10.0, abs=0.35) and abs(reg["scale"] - 1) < 0.01
+    row = [r for r in read_csv(out / "validation.csv") if r["channel"] == "red"][0]
+    with_mm = [r for r in read_csv(study / "out1" / "validation.csv") if r["channel"] == "red"]
+    if with_mm:  # the same reference in mm gives the same error (the µm file was converted, not taken as mm)
+        key = next(k for k in row if "rms" in k.lower())
+        assert float(row[key]) == pytest.approx(float(with_mm[0][key]), rel=0.05)

@@ -206,6 +206,17 @@ def resolve_integrator(integrator: str, mask: np.ndarray | None) -> str:
     return "lsq" if mask is not None and not mask.all() else "dct"
 
 
+def _check_memory(acq: Acquisition, n_channels: int) -> None:
+    """Refuse, before any work, a reconstruction whose working arrays do not fit in the available memory (the
+    images are already loaded: what is left is :func:`~napari_skinps.io.header.reconstruction_bytes` minus them)."""
+    from ..io.header import reconstruction_bytes
+    from ..io.imagefile import check_memory
+
+    k, (h, w) = acq.images.shape[0], acq.images.shape[1:3]
+    need = reconstruction_bytes(k, h, w, n_channels, 0)
+    check_memory(need, f"reconstructing {k} × {w}×{h} px × {n_channels} channel(s)")
+
+
 def reconstruct(acq: Acquisition, settings: ReconstructionSettings | None = None, *,
                 progress: Progress | None = None, **options) -> Reconstruction:
     """Photometric stereo and normal integration for each requested channel.
@@ -239,6 +250,7 @@ def reconstruct(acq: Acquisition, settings: ReconstructionSettings | None = None
     source_acq, pol = acq, is_polarised(acq)
     acq = polarised_images(acq, settings.polarised_images)  # parallel + crossed capture: the chosen images
     names = acq.resolve_channels(settings.channels)
+    _check_memory(acq, len(names))
     report = progress or (lambda msg, frac: None)
     method = settings.ps_method
     unit = "mm" if acq.pixel_size_mm else "px"

@@ -36,7 +36,8 @@ CORRECTED_PREFIX = "corrected:"
 CORRECTED_CHANNEL = "corrected"
 
 
-def read_reference(path, *, pixel_size_mm: float | None = None) -> tuple[np.ndarray, float]:
+def read_reference(path, *, pixel_size_mm: float | None = None,
+                   height_unit: str | None = None) -> tuple[np.ndarray, float]:
     """Read a reference height map: ``(height (Hr, Wr) float32 mm, pixel_size_mm)``.
 
     Parameters
@@ -46,6 +47,8 @@ def read_reference(path, *, pixel_size_mm: float | None = None) -> tuple[np.ndar
         description) or an ISO 25178-72 ``.x3p`` file; a ``.npy`` array needs ``pixel_size_mm``.
     pixel_size_mm : float, optional
         Overrides (or supplies) the file's pixel size, mm.
+    height_unit : str, optional
+        Unit of a plain TIFF's heights when the file carries none (``mm``, ``um``, ``m``); converted to mm.
 
     Raises
     ------
@@ -59,8 +62,8 @@ def read_reference(path, *, pixel_size_mm: float | None = None) -> tuple[np.ndar
     if suffix in (".tif", ".tiff"):
         from ..io.native import read_height_tiff
 
-        h, px, unit = read_height_tiff(path)
-        if px is not None and unit not in ("mm", None):
+        h, px, unit = read_height_tiff(path, height_unit=height_unit)
+        if unit != "mm":
             raise ValidationError(f"{path}: heights in {unit!r}; a reference in mm is needed")
     elif suffix == ".x3p":
         from ..io.x3p import read_x3p

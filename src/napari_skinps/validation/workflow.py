@@ -55,6 +55,10 @@ class ValidationSettings:
         Estimate a lateral scale (point-to-plane ICP only).
     channels : tuple of str or None
         PS channels of a reconstruction folder to compare (None: all).
+    reference_height_unit : str or None
+        Unit of a plain reference TIFF's heights that carries none (one of
+        :data:`napari_skinps.io.native.HEIGHT_UNITS`; the CLI's ``--height-unit``). Files that say their unit
+        (ours, ImageJ ``vunit``, X3P) are read in it.
 
     Raises
     ------
@@ -67,8 +71,14 @@ class ValidationSettings:
     icp: str = "point_to_plane"
     with_scale: bool = True
     channels: tuple | None = None
+    reference_height_unit: str | None = None
 
     def __post_init__(self):
+        from ..io.native import HEIGHT_UNITS
+
+        if self.reference_height_unit is not None and self.reference_height_unit not in HEIGHT_UNITS:
+            raise ValidationError(f"reference_height_unit must be one of {', '.join(HEIGHT_UNITS)}, got "
+                                  f"{self.reference_height_unit!r}", setting="reference_height_unit")
         px = self.reference_pixel_size_mm
         if px is not None and not (isinstance(px, (int, float)) and not isinstance(px, bool) and np.isfinite(px)
                                    and px > 0):
@@ -120,7 +130,8 @@ def run_validation(heights: dict, reference, *, pixel_size_mm: float,
         ref, file_px = reference
         rps = reference_scale(file_px, settings.reference_pixel_size_mm)
     else:
-        ref, rps = read_reference(reference, pixel_size_mm=settings.reference_pixel_size_mm)
+        ref, rps = read_reference(reference, pixel_size_mm=settings.reference_pixel_size_mm,
+                                  height_unit=settings.reference_height_unit)
     if markers is not None and not isinstance(markers, tuple):
         markers = read_markers(markers)
     return validate_against_reference(

@@ -22,6 +22,8 @@ def add_parser(subparsers) -> None:
     from ...validation.workflow import COARSE_CHOICES, ICP_CHOICES, ValidationSettings
     from ..app import add_mm_option, add_provenance_option, quiet_parent
 
+    from ...io.native import HEIGHT_UNITS
+
     defaults = ValidationSettings()
 
     p = subparsers.add_parser("validate", help="compare heights with a reference device (register, RMS, l2-norm)",
@@ -46,6 +48,8 @@ def add_parser(subparsers) -> None:
                         "angle), auto (default: logpolar, then sweep if no clear match)")
     p.add_argument("--icp", choices=ICP_CHOICES, default=defaults.icp,
                    help=f"ICP variant (default {defaults.icp}; point_to_point is rigid)")
+    p.add_argument("--height-unit", choices=HEIGHT_UNITS, default=None,
+                   help="unit of a plain reference TIFF's heights that carries none (a profilometer export)")
     p.add_argument("--rigid", action="store_true", help="ICP without lateral scale (6 degrees of freedom)")
     p.add_argument("--overwrite", action="store_true", help="replace an existing output folder")
     add_provenance_option(p)
@@ -62,7 +66,7 @@ def _corrected(items) -> dict:
 
 
 #: How this command spells the settings a library error names (validation.errors.message_for).
-SETTING_FLAGS = {"reference_pixel_size_mm": "--reference-pixel-size-mm MM"}
+SETTING_FLAGS = {"reference_pixel_size_mm": "--reference-pixel-size-mm MM", "reference_height_unit": "--height-unit"}
 #: ... in study mode, where a manifest column can supply it too.
 STUDY_SETTING_FLAGS = {"reference_pixel_size_mm": "--reference-pixel-size-mm MM (or a reference_pixel_size_mm "
                                                   "column in the manifest)"}
@@ -88,7 +92,8 @@ def _run(args) -> int:
     from ..app import Progress
 
     settings = ValidationSettings(reference_pixel_size_mm=args.reference_pixel_size_mm, coarse=args.coarse,
-                                  icp=args.icp, with_scale=not args.rigid, channels=args.channels)
+                                  icp=args.icp, with_scale=not args.rigid, channels=args.channels,
+                                  reference_height_unit=args.height_unit)
     progress = Progress(args.quiet)
     corrected = _corrected(args.corrected)
     inputs = [x for x in (args.path, args.reference, args.study, args.markers) if x is not None]
