@@ -26,7 +26,9 @@ def _connected(qtbot, viewer):
     viewer.window.add_dock_widget(dock, name="Capture", area="right")
     assert dock.port.value == "simulator" and dock.camera.value == "simulated"
     qtbot.mouseClick(dock.connect_button.native, CLICK)
-    qtbot.waitUntil(lambda: dock.rig is not None or bool(dock.error.value), timeout=TIMEOUT_MS)
+    # connected = the worker has finished too (its result arrives before the buttons are re-enabled)
+    qtbot.waitUntil(lambda: (dock.rig is not None and dock.worker is None) or bool(dock.error.value),
+                    timeout=TIMEOUT_MS)
     assert dock.error.value == "", dock.error.value
     return dock
 

@@ -22,7 +22,8 @@ def _connect(qtbot, viewer):
     dock = CaptureWidget(viewer)  # sim_settings left at the library's default
     viewer.window.add_dock_widget(dock, name="Capture", area="right")
     qtbot.mouseClick(dock.connect_button.native, CLICK)
-    qtbot.waitUntil(lambda: dock.rig is not None or bool(dock.error.value), timeout=TIMEOUT_MS)
+    qtbot.waitUntil(lambda: (dock.rig is not None and dock.worker is None) or bool(dock.error.value),
+                    timeout=TIMEOUT_MS)  # connected: the worker's result and its end (buttons re-enabled)
     assert dock.error.value == "", dock.error.value
     return dock
 

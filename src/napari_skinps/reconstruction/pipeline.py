@@ -356,7 +356,8 @@ def summary_text(rec: Reconstruction, errors: dict | None = None) -> str:
             u = e.get("height_unit", "")
             parts.append(f"height RMS {e['height_rms']:.3g} {u}")
             k, ru = (1e3, "µm") if u == "mm" else (1.0, u)  # the relief is tens of µm: say it in µm
-            parts.append(f"relief RMS {k * e['relief_rms']:.3g} {ru} (true relief {k * e['relief_rms_truth']:.3g} {ru})")
+            parts.append(f"relief error RMS {k * e['relief_rms']:.3g} {ru} "
+                         f"(true relief RMS {k * e['relief_rms_truth']:.3g} {ru})")
         if parts:
             lines.append("    " + ", ".join(parts))
     return "\n".join(lines)
