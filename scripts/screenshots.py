@@ -76,16 +76,20 @@ class Session:
         self.viewer.window._qt_window.resize(*SIZE)
         self.viewer.open_sample("napari-skinps", "skin_forehead")
         self.app = QApplication.instance()
-        self.recon = self.open("Reconstruction")
+        self._recon_frame, self.recon = self.viewer.window.add_plugin_dock_widget("napari-skinps", "Reconstruction")
         _settle(self.app)
 
     def open(self, name: str):
+        """Open dock ``name`` alone on the right: the Reconstruction dock is hidden meanwhile, so the shot shows
+        the dock at the height a user gets, not squeezed to its minimum under another one."""
+        self._recon_frame.hide()
         _, dock = self.viewer.window.add_plugin_dock_widget("napari-skinps", name)
         _settle(self.app, 0.3)
         return dock
 
     def close(self, dock) -> None:
         self.viewer.window.remove_dock_widget(dock)
+        self._recon_frame.show()
         _settle(self.app, 0.2)
 
     def shot(self, path: Path) -> Path:

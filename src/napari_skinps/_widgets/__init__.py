@@ -19,6 +19,7 @@ Shared parts
 
     _worker            WorkerDockMixin: one thread worker at a time, busy/done/failed, errors in the dock
     _layer_update      add_or_update_layers: replace same-named layers instead of duplicating them
+    _scroll            ScrollArea, scrolled_layout: a dock's content scrolls, its minimum height stays small
     _coords            pixel coordinates across layers, a layer's pixel size from its scale
     _plot_base         a matplotlib figure in a dock that follows napari's theme
     _measurement_parts the Wrinkles & roughness dock's detection-parameter fields, error wording, result tables

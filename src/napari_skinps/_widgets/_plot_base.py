@@ -10,8 +10,9 @@ from __future__ import annotations
 
 from matplotlib.backends.backend_qtagg import FigureCanvasQTAgg, NavigationToolbar2QT
 from matplotlib.figure import Figure
-from qtpy.QtWidgets import QVBoxLayout, QWidget
+from qtpy.QtWidgets import QWidget
 
+from ._scroll import scrolled_layout
 from ._worker import disconnect_quietly
 
 __all__ = ["PlotDock", "theme_colours"]
@@ -47,7 +48,7 @@ class PlotDock(QWidget):
         self.canvas.setMinimumHeight(220)
         self.toolbar = NavigationToolbar2QT(self.canvas, self)
         self.axes = self.figure.add_subplot(111)
-        self.plot_layout = QVBoxLayout(self)
+        self.plot_layout = scrolled_layout(self)
         self.plot_layout.addWidget(self.toolbar)
         self.plot_layout.addWidget(self.canvas, stretch=1)
         napari_viewer.events.theme.connect(self._on_theme)

@@ -38,6 +38,7 @@ from ._calibration_rig import RigSteps
 from ._calibration_scale import ScaleSteps
 from ._coords import to_pixels
 from ._layer_update import add_or_update_layers
+from ._scroll import scrolled_layout
 from ._worker import WorkerDockMixin, disconnect_quietly
 
 __all__ = ["CalibrationWidget"]
@@ -115,7 +116,7 @@ class CalibrationWidget(WorkerDockMixin, QWidget):
             self.tabs.addTab(Container(widgets=widgets).native, title)
         bottom = Container(widgets=[self.path, self.device, self.save_button, self.progress, self.status,
                                     self.error])
-        layout = QVBoxLayout(self)
+        layout = scrolled_layout(self)
         layout.addWidget(self.tabs)
         layout.addWidget(bottom.native)
         layout.addStretch(1)

@@ -19,7 +19,7 @@ from pathlib import Path
 import numpy as np
 from magicgui.widgets import CheckBox, ComboBox, Container, FileEdit, Label, LineEdit, ProgressBar, PushButton, SpinBox
 from qtpy.QtCore import QObject, Signal
-from qtpy.QtWidgets import QVBoxLayout, QWidget
+from qtpy.QtWidgets import QWidget
 
 from ..acquisition import CHANNELS
 from ..errors import SkinpsError
@@ -29,6 +29,7 @@ from ..hardware.protocol import MAX_EXPOSURE_US
 from ..hardware.rig import SIMULATOR, list_controller_ports, load_capture_calibration
 from ._capture_jobs import camera_spec, capture_job, connect_job, operator_polariser, preview_frames
 from ._layer_update import add_or_update_layers
+from ._scroll import scrolled_layout
 from ._worker import WorkerDockMixin
 
 __all__ = ["CaptureWidget"]
@@ -92,7 +93,7 @@ class CaptureWidget(WorkerDockMixin, QWidget):
             self.rig_label, self.preview, *self.exposures.values(), row(self.white, self.polarised),
             self.subject_id, self.site, self.output, row(self.capture_button, self.abort_button),
             self.continue_button, self.progress, self.status, self.error])
-        layout = QVBoxLayout(self)
+        layout = scrolled_layout(self)
         layout.addWidget(self._form.native)
         layout.addStretch(1)
 
@@ -262,6 +263,7 @@ class CaptureWidget(WorkerDockMixin, QWidget):
         add_or_update_layers(self.viewer, layer_data)
         self.status.value = f"captured {self.result.summary()}"
         self.error.value = "\n".join(self.result.warnings)
+        self._n_frames = 0  # done: a progress signal still queued in the event loop must not move the bar back
         self.progress.value = 100
 
     # ----------------------------------------------------------------------------- workers
@@ -269,6 +271,8 @@ class CaptureWidget(WorkerDockMixin, QWidget):
         self.progress.max = 100  # the capture reports its fraction (WorkerDockMixin starts with a busy bar)
         message, fraction = self._latest or (message, fraction)  # a busy GUI thread gets the signals late
         n = self._n_frames
+        if not n:  # a report delivered after the capture ended (Qt queues them): the result already shows
+            return
         taken = int(round(min(max(fraction, 0.0), 1.0) * n))  # reported before each frame: frames done so far
         self.status.value = f"{message} ({taken} of {n} frames taken)"
         self.progress.value = int(round(100 * taken / n))
@@ -280,6 +284,7 @@ class CaptureWidget(WorkerDockMixin, QWidget):
         self.status.value = "aborted" if "aborted" in text else "failed"
         if self._n_frames:  # the bar stays at the frames taken (kept in the incomplete file), not 100 %
             self._stopped_at = int(round(100 * len(getattr(exc, "frames", ())) / self._n_frames))
+        self._n_frames = 0
 
     def _on_finished(self) -> None:
         super()._on_finished()

@@ -26,7 +26,7 @@ from pathlib import Path
 import numpy as np
 from magicgui.widgets import CheckBox, ComboBox, Container, FloatSpinBox, Label, ProgressBar, PushButton
 from qtpy.QtCore import Qt
-from qtpy.QtWidgets import (QAbstractItemView, QFileDialog, QScrollArea, QSplitter, QTableWidget, QTabWidget,
+from qtpy.QtWidgets import (QAbstractItemView, QFileDialog, QSplitter, QTableWidget, QTabWidget,
                             QVBoxLayout, QWidget)
 from superqt import QCollapsible
 
@@ -39,6 +39,7 @@ from ..wrinkles.segmentation import SEGMENTATION_METHODS, SegmentationParams
 from ._coords import pixel_size_of, shapes_rois, to_pixels
 from ._layer_update import OWNER_KEY, add_or_update_layers
 from ._measurement_parts import dock_wording, fill_roi_table, fill_wrinkle_table, param_widgets, read_params
+from ._scroll import ScrollArea
 from ._worker import WorkerDockMixin, disconnect_quietly
 
 __all__ = ["MeasurementWidget"]
@@ -139,11 +140,7 @@ class MeasurementWidget(WorkerDockMixin, QWidget):
         col.addWidget(Container(widgets=[buttons, self.progress, self.status, self.error, self.notes],
                                 labels=False).native)
         col.addStretch(1)
-        self.scroll = QScrollArea()
-        self.scroll.setWidget(inputs)
-        self.scroll.setWidgetResizable(True)
-        self.scroll.setHorizontalScrollBarPolicy(Qt.ScrollBarPolicy.ScrollBarAlwaysOff)
-        self.scroll.setMinimumHeight(160)
+        self.scroll = ScrollArea(inputs, min_height=160, content_width=False)  # as wide as the results
 
         self.roi_table = self._table()
         self.wrinkle_table = self._table()

@@ -20,7 +20,7 @@ from __future__ import annotations
 import numpy as np
 from magicgui.widgets import ComboBox, Container, FileEdit, Label, ProgressBar, PushButton, Table
 from napari.qt.threading import create_worker
-from qtpy.QtWidgets import QVBoxLayout, QWidget
+from qtpy.QtWidgets import QWidget
 
 from .._napari.layers import ACQUISITION_KEY, CHANNEL_KEY, GROUP_KEY, HEIGHT_COLORMAP, KIND_KEY, normals_to_rgb
 from ..polarisation.separation import PolarisationError
@@ -32,6 +32,7 @@ from ..reconstruction.integration import INTEGRATORS
 from ..roi import RoiError, roi_masks
 from ._coords import shapes_rois
 from ._layer_update import add_or_update_layers
+from ._scroll import scrolled_layout
 from ._worker import WorkerDockMixin, disconnect_quietly
 
 __all__ = ["PolarisationWidget", "separation_layers", "shape_layers"]
@@ -121,7 +122,7 @@ class PolarisationWidget(WorkerDockMixin, QWidget):
                                         self.fit_label, self.model, self.lobe, self.table_file, self.skin_type,
                                         self.lights, self.integrator, self.channel, self.shape_button,
                                         self.progress, self.status, self.error])
-        layout = QVBoxLayout(self)
+        layout = scrolled_layout(self)
         layout.addWidget(self._form.native)
         layout.addStretch(1)
         self.separate_button.changed.connect(self.separate)

@@ -15,7 +15,7 @@ import time
 import numpy as np
 from magicgui.widgets import CheckBox, ComboBox, Container, Label, ProgressBar, PushButton
 from qtpy.QtCore import QCoreApplication, QEvent, QObject, QTimer, Signal
-from qtpy.QtWidgets import QFileDialog, QVBoxLayout, QWidget
+from qtpy.QtWidgets import QFileDialog, QWidget
 
 from ..acquisition import CHANNELS, DERIVED_GREY
 from .._napari.layers import ACQUISITION_KEY, CHANNEL_KEY, GROUP_KEY, KIND_KEY, auto_z_exaggeration, main_channel
@@ -25,6 +25,7 @@ from ..reconstruction.pipeline import INTEGRATOR_CHOICES, ReconstructionSettings
 from ._jobs import Cancelled, cancellable, load_job, reconstruct_steps
 from ._coords import pixel_size_of
 from ._layer_update import OWNER_KEY, add_or_update_layers, show_scale_bar
+from ._scroll import scrolled_layout
 from ._worker import WorkerDockMixin
 from .viewer3d import Surface3D, Viewer3DWindows
 
@@ -96,7 +97,7 @@ class ReconstructionWidget(WorkerDockMixin, QWidget):
             self.ps_method, Container(widgets=[self.run_button, self.cancel_button], layout="horizontal",
                                    labels=False), self.progress, self.status, self.results, self.error,
             self.view3d_button])
-        layout = QVBoxLayout(self)
+        layout = scrolled_layout(self)
         layout.addWidget(self._form.native)
         layout.addStretch(1)
 

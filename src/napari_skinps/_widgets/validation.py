@@ -15,7 +15,7 @@ from __future__ import annotations
 
 import numpy as np
 from magicgui.widgets import CheckBox, ComboBox, Container, FloatSpinBox, Label, ProgressBar, PushButton
-from qtpy.QtWidgets import QFileDialog, QTableWidget, QTableWidgetItem, QVBoxLayout, QWidget
+from qtpy.QtWidgets import QFileDialog, QTableWidget, QTableWidgetItem, QWidget
 
 from ..errors import SkinpsError, UsageError
 from .._napari.layers import CHANNEL_KEY, GROUP_KEY, KIND_KEY, RECONSTRUCTION_KEY
@@ -24,6 +24,7 @@ from ..validation.reference import ERROR_MAP_FLOOR_UM, error_map_limit_um, metho
 from ..validation.workflow import COARSE_CHOICES, ICP_CHOICES, ValidationSettings
 from ._coords import pixel_size_of
 from ._layer_update import add_or_update_layers, viewer_units
+from ._scroll import scrolled_layout
 from ._worker import WorkerDockMixin, disconnect_quietly
 
 __all__ = ["ValidationWidget", "error_layer_name"]
@@ -86,7 +87,7 @@ class ValidationWidget(WorkerDockMixin, QWidget):
         self._form = Container(widgets=[self.height, self.open_button, self.pixel_size, self.coarse, self.icp,
                                         self.with_scale, self.use_markers, self.markers_button, self.floor,
                                         self.run_button, self.progress, self.status, self.error, self.legend])
-        layout = QVBoxLayout(self)
+        layout = scrolled_layout(self)
         layout.addWidget(self._form.native, 0)
         layout.addWidget(self.table, 1)  # the table takes the remaining height, the form keeps its own
 
