@@ -42,6 +42,8 @@ def test_curl_is_zero_on_gradients_of_a_height_field_and_adjoint_is_exact():
     yy, xx = np.mgrid[:40, :50].astype(np.float64)
     z = 0.01 * xx * yy + 0.3 * xx - 0.2 * yy                 # bilinear: the cell curl of its gradient is 0
     p, q = 0.01 * yy + 0.3, -(0.01 * xx - 0.2)               # y up: q = −∂z/∂row
+    np.testing.assert_allclose(p, np.gradient(z, axis=1), atol=1e-9)  # they are z's gradient (exact: bilinear)
+    np.testing.assert_allclose(q, -np.gradient(z, axis=0), atol=1e-9)
     assert np.abs(integrability_residual(p, q)).max() < 1e-5
     zz = rng.standard_normal((30, 40))
     p = np.zeros_like(zz); q = np.zeros_like(zz)
