@@ -63,7 +63,7 @@ def read_reference(path, *, pixel_size_mm: float | None = None,
         from ..io.native import read_height_tiff
 
         h, px, unit = read_height_tiff(path, height_unit=height_unit)
-        if unit != "mm":
+        if px is not None and unit != "mm":  # without a pixel size the message below says what is missing
             raise ValidationError(f"{path}: heights in {unit!r}; a reference in mm is needed")
     elif suffix == ".x3p":
         from ..io.x3p import read_x3p

@@ -57,7 +57,7 @@ class ValidationSettings:
         PS channels of a reconstruction folder to compare (None: all).
     reference_height_unit : str or None
         Unit of a plain reference TIFF's heights that carries none (one of
-        :data:`napari_skinps.io.native.HEIGHT_UNITS`; the CLI's ``--height-unit``). Files that say their unit
+        :data:`napari_skinps.io.imagefile.HEIGHT_UNITS`; the CLI's ``--height-unit``). Files that say their unit
         (ours, ImageJ ``vunit``, X3P) are read in it.
 
     Raises
@@ -74,7 +74,7 @@ class ValidationSettings:
     reference_height_unit: str | None = None
 
     def __post_init__(self):
-        from ..io.native import HEIGHT_UNITS
+        from ..io.imagefile import HEIGHT_UNITS
 
         if self.reference_height_unit is not None and self.reference_height_unit not in HEIGHT_UNITS:
             raise ValidationError(f"reference_height_unit must be one of {', '.join(HEIGHT_UNITS)}, got "

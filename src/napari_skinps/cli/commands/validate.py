@@ -22,7 +22,7 @@ def add_parser(subparsers) -> None:
     from ...validation.workflow import COARSE_CHOICES, ICP_CHOICES, ValidationSettings
     from ..app import add_mm_option, add_provenance_option, quiet_parent
 
-    from ...io.native import HEIGHT_UNITS
+    from ...io.imagefile import HEIGHT_UNITS
 
     defaults = ValidationSettings()
 
