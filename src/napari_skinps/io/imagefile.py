@@ -123,6 +123,7 @@ def image_header(path: str | os.PathLike) -> tuple[tuple[int, ...], np.dtype]:
                 return tuple(int(n) for n in s.shape), np.dtype(s.dtype)
         with open(path, "rb") as f:
             head = f.read(26)
+        # PNG's IHDR by hand: Pillow opens a 16-bit RGB PNG (our cameras' format) as 8-bit "RGB", losing depth
         if head[:8] == b"\x89PNG\r\n\x1a\n" and head[12:16] == b"IHDR":
             w, h = struct.unpack(">II", head[16:24])
             depth, colour = head[24], head[25]

@@ -79,27 +79,15 @@ def polarised_acquisition(scene) -> Acquisition:
 def directly_lit(height_mm, normals, lights, pixel_size_mm) -> np.ndarray:
     """(H, W) int: how many lights reach each pixel directly (neither attached nor cast shadow), from the truth.
 
-    Attached: ``n·l ≤ 0``. Cast: marching from the pixel toward the light in steps of one pixel of horizontal
-    distance (bilinear heights), some point of the surface is above the ray (by more than 1e-4 mm).
+    Attached: ``n·l ≤ 0``. Cast: the renderer's horizon march
+    (:func:`~napari_skinps.synthetic.light_transport.cast_shadows`, 1e-4 mm margin) on the true height.
     """
-    h = np.asarray(height_mm, np.float64)
-    H, W = h.shape
-    rows, cols = np.mgrid[0:H, 0:W].astype(np.float64)
-    count = np.zeros((H, W), int)
-    for l in np.asarray(lights, np.float64):
-        lit = (np.asarray(normals, np.float64) @ l) > 0
-        r = float(np.hypot(l[0], l[1]))
-        if r > 1e-9:
-            rise = pixel_size_mm * l[2] / r                          # mm of ray height per pixel
-            for k in range(1, H + W):
-                rr, cc = rows - k * l[1] / r, cols + k * l[0] / r    # y up = row decreasing
-                inside = (rr >= 0) & (rr <= H - 1) & (cc >= 0) & (cc <= W - 1)
-                if not inside.any():
-                    break
-                hk = ndimage.map_coordinates(h, [rr, cc], order=1, mode="nearest")
-                lit &= ~(inside & (hk > h + k * rise + 1e-4))
-        count += lit
-    return count
+    from ..synthetic.light_transport import cast_shadows
+
+    lights = np.asarray(lights, np.float64)
+    attached = np.einsum("hwc,kc->khw", np.asarray(normals, np.float64), lights) > 0
+    cast = cast_shadows(height_mm, pixel_size_mm=pixel_size_mm, light_dirs=lights, tolerance_mm=1e-4)
+    return (attached & ~cast).sum(axis=0)
 
 
 def _faces(true_normals, mask):
