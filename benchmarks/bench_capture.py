@@ -14,6 +14,10 @@ radiance × exposure, shot/read noise, quantisation; on hardware that is the cam
 what the sequencing adds: the serial round trip of ``TRIGGER <led> <colour>`` (encode, CRC, write, the device's
 200 µs settling, reply, decode), handing the frame from the camera, copying it into the acquisition, the checks
 and the records. Writing the file happens once, after the last frame, and is reported separately.
+
+Each size and link is also run multiplexed (``CapturePlan(multiplexed=True)``: 4 RGB frames, one ``MULTI`` each,
+an RGB simulated camera); the table adds the rig's modelled capture time (``hardware.timing``), which is what
+the hardware would take, unlike the simulator's wall time.
 """
 
 from __future__ import annotations
@@ -40,15 +44,17 @@ RESULTS = Path(__file__).resolve().parent / "results" / "capture.md"
 TARGET_MS = 20.0
 
 
-def run(size: int, transport: str, repeats: int, folder: Path) -> dict:
+def run(size: int, transport: str, repeats: int, folder: Path, multiplexed: bool = False) -> dict:
     # Lambertian + shadows: the overhead does not depend on the scene, and the radiance cache renders fast
     settings = SkinSampleSettings(shape=(size, size), interreflection=False, subsurface=False, specular=False)
     overheads, frames, totals, saves = [], [], [], []
     with SimulatorServer(DeviceSimulator(time_scale=1.0), transport=transport) as server:
         with LedController.open(server.url) as ctl, SimulatedCamera(settings, device=server, bit_depth=12,
-                                                                     full_scale_exposure_us=4000) as cam:
+                                                                     full_scale_exposure_us=4000,
+                                                                     sensor="rgb" if multiplexed else "mono") as cam:
             for r in range(repeats + 1):  # the first run warms up (imports, caches)
-                result = capture(ctl, cam, CapturePlan(), output=folder / f"{size}-{transport}-{r}",
+                result = capture(ctl, cam, CapturePlan(multiplexed=multiplexed),
+                                 output=folder / f"{size}-{transport}-{r}-{multiplexed}",
                                  light_dirs=cam.light_dirs, pixel_size_mm=cam.pixel_size_mm)
                 if r == 0:
                     continue
@@ -56,8 +62,10 @@ def run(size: int, transport: str, repeats: int, folder: Path) -> dict:
                 frames += [f.frame_s for f in result.frames]
                 totals.append(result.total_s)
                 saves.append(result.save_s)
+                modelled = result.acquisition.metadata.extra["capture"]["modelled_total_s"]
     ms = lambda a, f: 1e3 * float(f(a))  # noqa: E731
-    return {"size": size, "transport": transport, "frames": len(overheads),
+    return {"size": size, "transport": transport, "frames": len(overheads), "modelled": 1e3 * modelled,
+            "mode": "multiplexed" if multiplexed else "sequential",
             "mean": ms(overheads, np.mean), "p95": ms(overheads, lambda a: np.percentile(a, 95)),
             "max": ms(overheads, np.max), "frame": ms(frames, np.mean), "total": ms(totals, np.mean),
             "save": ms(saves, np.mean)}
@@ -72,10 +80,10 @@ def main(argv=None) -> int:
     rows = []
     with tempfile.TemporaryDirectory() as tmp:
         for size in args.sizes:
-            for transport in transports:
-                row = run(size, transport, args.repeats, Path(tmp))
+            for transport, multiplexed in [(t, m) for t in transports for m in (False, True)]:
+                row = run(size, transport, args.repeats, Path(tmp), multiplexed)
                 rows.append(row)
-                print(f"{size:>5} px {transport:<6} overhead mean {row['mean']:.2f} ms  p95 {row['p95']:.2f}  "
+                print(f"{size:>5} px {transport:<6} {row['mode']:<11} overhead mean {row['mean']:.2f} ms  p95 {row['p95']:.2f}  "
                       f"max {row['max']:.2f}  (frame {row['frame']:.1f} ms, capture {row['total']:.0f} ms, "
                       f"save {row['save']:.0f} ms)", flush=True)
     worst = max(r["max"] for r in rows)
@@ -91,11 +99,12 @@ def main(argv=None) -> int:
         "Overhead per frame = frame wall time − trigger pulse measured by the device (`ACT=`) − the simulated "
         "sensor's image formation (see the script's docstring). Target: ≤ 20 ms per frame.",
         "",
-        "| image | link | frames | overhead mean (ms) | p95 (ms) | max (ms) | frame (ms) | capture, 12 frames (ms) "
-        "| save (ms) |",
-        "|---|---|---:|---:|---:|---:|---:|---:|---:|",
-        *(f"| {r['size']}×{r['size']} | {r['transport']} | {r['frames']} | {r['mean']:.2f} | {r['p95']:.2f} | "
-          f"{r['max']:.2f} | {r['frame']:.1f} | {r['total']:.0f} | {r['save']:.0f} |" for r in rows),
+        "| image | link | capture | frames | overhead mean (ms) | p95 (ms) | max (ms) | frame (ms) | capture (ms) "
+        "| modelled rig time (ms) | save (ms) |",
+        "|---|---|---|---:|---:|---:|---:|---:|---:|---:|---:|",
+        *(f"| {r['size']}×{r['size']} | {r['transport']} | {r['mode']} | {r['frames']} | {r['mean']:.2f} | "
+          f"{r['p95']:.2f} | {r['max']:.2f} | {r['frame']:.1f} | {r['total']:.0f} | {r['modelled']:.0f} | "
+          f"{r['save']:.0f} |" for r in rows),
         "",
         f"Worst frame: {worst:.2f} ms → target {'met' if worst <= TARGET_MS else 'NOT met'} "
         f"(≤ {TARGET_MS:.0f} ms/frame). The thesis rig took about 0.6 s for its 12 images (§4.5.1).",

@@ -22,6 +22,7 @@ from __future__ import annotations
 import argparse
 import cProfile
 import io
+import os
 import pstats
 import shutil
 import statistics
@@ -35,7 +36,7 @@ from pathlib import Path
 import numpy as np
 
 from _results import machine, write_results  # benchmarks/_results.py (this folder is on sys.path)
-from bench_process import run, skinps_command
+from bench_process import run_cpu, skinps_command
 
 OUT = Path(__file__).parent / "results" / "measure.md"
 
@@ -238,13 +239,15 @@ def main(argv=None) -> int:
         }
         walls = {k: [] for k in variants}
         rss = {k: [] for k in variants}
+        cpus = {k: [] for k in variants}
         for i in range(args.repeats):
             for j, (label, cmd) in enumerate(variants.items()):
                 out = work / f"out_{i}_{j}"
                 out.mkdir()
-                wall, peak = run(cmd(out))
+                wall, peak, used = run_cpu(cmd(out))
                 walls[label].append(wall)
                 rss[label].append(peak)
+                cpus[label].append(used)
             print(f"round {i + 1}: " + ", ".join(f"{walls[k][-1]:.2f} s" for k in variants), flush=True)
         totals, stages, top, rep = in_memory(rec, args.repeats)
     finally:
@@ -262,12 +265,13 @@ def main(argv=None) -> int:
         "",
         "## Whole process",
         "",
-        "| command | median wall (s) | runs (s) | peak RSS (MiB) |",
-        "| --- | ---: | --- | ---: |",
+        "| command | median wall (s) | runs (s) | median CPU (s) | peak RSS (MiB) |",
+        "| --- | ---: | --- | ---: | ---: |",
         *[f"| {k} | {statistics.median(walls[k]):.2f} | {', '.join(f'{x:.2f}' for x in walls[k])} | "
-          f"{statistics.median(rss[k]):.0f} |" for k in variants],
+          f"{statistics.median(cpus[k]):.2f} | {statistics.median(rss[k]):.0f} |" for k in variants],
         "",
-        f"Ratio (a)/(b): **{ratio:.2f}×** (target ≤ 1.0×).",
+        f"Ratio (a)/(b): **{ratio:.2f}×** wall, **{statistics.median(cpus[a]) / statistics.median(cpus[b]):.2f}×** "
+        f"CPU (target ≤ 1.0×). Load average at the end: {', '.join(f'{x:.1f}' for x in os.getloadavg())}.",
         "",
         "## In memory",
         "",

@@ -118,6 +118,12 @@ def write_input(folder: Path, side: int) -> float:
 
 def run(cmd: list[str]) -> tuple[float, float]:
     """Wall seconds and peak RSS (MiB) of one subprocess; raises if it fails."""
+    return run_cpu(cmd)[:2]
+
+
+def run_cpu(cmd: list[str]) -> tuple[float, float, float]:
+    """Wall seconds, peak RSS (MiB) and CPU seconds (user + system) of one subprocess; raises if it fails. On a
+    shared machine the CPU time is what the command costs whatever else runs; the wall time is what one waits."""
     t0 = time.perf_counter()
     proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
     _, status, usage = os.wait4(proc.pid, 0)
@@ -127,7 +133,7 @@ def run(cmd: list[str]) -> tuple[float, float]:
     proc.stderr.close()
     if proc.returncode:
         raise SystemExit(f"{' '.join(cmd)} failed ({proc.returncode}):\n{err}")
-    return wall, usage.ru_maxrss / 1024  # Linux: KiB
+    return wall, usage.ru_maxrss / 1024, usage.ru_utime + usage.ru_stime  # ru_maxrss: KiB on Linux
 
 
 def folder_mib(path: Path) -> float:
@@ -227,14 +233,16 @@ def main(argv=None) -> int:
                 lambda o: [*skinps, "correct", rec_dir, "--method", "gradient_spread", "-o", o, "-q"]
         times = {k: [] for k in variants}
         rss = {k: [] for k in variants}
+        cpu = {k: [] for k in variants}
         for i in range(args.repeats):
             for j, (label, cmd) in enumerate(variants.items()):
                 out = work / f"out_{i}_{j}"
                 if "measure" in label:
                     out.mkdir()
-                wall, peak = run(cmd(str(out)))
+                wall, peak, used = run_cpu(cmd(str(out)))
                 times[label].append(wall)
                 rss[label].append(peak)
+                cpu[label].append(used)
                 if i == 0 and out.exists():
                     size = folder_mib(out)
                     print(f"  {label}: output {size:.1f} MiB", flush=True)
@@ -253,6 +261,8 @@ def main(argv=None) -> int:
     med = {k: statistics.median(v) for k, v in times.items()}
     keys = list(variants)
     ratio_a, ratio_b = med[keys[0]] / med[keys[2]], med[keys[1]] / med[keys[2]]
+    mcpu = {k: statistics.median(v) for k, v in cpu.items()}
+    load = os.getloadavg()
     in_mib = 4 * args.size**2 * 3 * 2 / 2**20
     lines = [
         "# Whole-process benchmark: `skinps reconstruct` vs a plain reference script",
@@ -264,20 +274,23 @@ def main(argv=None) -> int:
         f"Input: {args.size} × {args.size} px, 4 lights × R, G, B, 16 bits ({in_mib:.0f} MiB as uint16), "
         f"rendered once by `synthetic.rendering` and written as 4 colour PNGs + `lights.txt`. Each command is a "
         f"subprocess; the variants run interleaved, {args.repeats} rounds. Wall time from start to exit; peak "
-        f"memory = the child's peak resident set (`os.wait4` rusage).",
+        f"memory = the child's peak resident set and CPU = its user + system time (`os.wait4` rusage): on this "
+        f"shared machine (load average {load[0]:.1f}, {load[1]:.1f}, {load[2]:.1f} at the end) the CPU time is "
+        f"what a command costs whatever else runs, the wall time what one waits.",
         "",
-        "| command | median wall (s) | min – max (s) | peak RSS median (MiB) | output (MiB) |",
-        "| --- | ---: | ---: | ---: | ---: |",
+        "| command | median wall (s) | min – max (s) | median CPU (s) | peak RSS median (MiB) | output (MiB) |",
+        "| --- | ---: | ---: | ---: | ---: | ---: |",
     ]
     for k in keys:
         size = rss.get(("size", k))
-        lines.append(f"| {k} | {med[k]:.2f} | {min(times[k]):.2f} – {max(times[k]):.2f} | "
+        lines.append(f"| {k} | {med[k]:.2f} | {min(times[k]):.2f} – {max(times[k]):.2f} | {mcpu[k]:.2f} | "
                      f"{statistics.median(rss[k]):.0f} | {'—' if size is None else f'{size:.1f}'} |")
     base_rss = statistics.median(rss[keys[4]])
     peak_a = statistics.median(rss[keys[0]])
     lines += [
         "",
-        f"Ratio (a)/(c) = **{ratio_a:.2f}×** (target ≤ 1.0×, goal 0.5×); (b)/(c) = {ratio_b:.2f}×; (a) without "
+        f"Ratio (a)/(c) = **{ratio_a:.2f}×** wall, **{mcpu[keys[0]] / mcpu[keys[2]]:.2f}×** CPU (target ≤ 1.0×, "
+        f"goal 0.5×); (b)/(c) = {ratio_b:.2f}× wall, {mcpu[keys[1]] / mcpu[keys[2]]:.2f}× CPU; (a) without "
         f"the parser's imports / (c) = {med[keys[3]] / med[keys[2]]:.2f}×. "
         f"Peak memory of (a): {peak_a:.0f} MiB = {peak_a / in_mib:.1f}× the uint16 input, "
         f"{(peak_a - base_rss) / in_mib:.1f}× above the {base_rss:.0f} MiB of an interpreter that only imports "

@@ -44,6 +44,7 @@ METHODS = {
     "gradient_spread": ("gradient_spread", None, False),
     "albedo_extrapolation": ("albedo_extrapolation", None, False),
     "diffusion_deconvolution": ("diffusion_deconvolution", None, False),
+    "nayar1991": ("nayar1991", None, False),
     "auto": ("auto", None, False),
 }
 #: Material → scene group of the summary (the issue's targets are per group).

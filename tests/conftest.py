@@ -26,8 +26,11 @@ SHARED_DATA = TESTS.parent.parent / "shared" / "data"
 #: ≳ 1.5 s on this 2-core machine (``--durations``): about 90 s of the non-GUI suite. Every GUI test is slow too
 #: (a napari viewer per test, 2–30 s each, ~8 min in all), so ``pytest -m "not slow"`` needs no display.
 SLOW: tuple[str, ...] = (
+    "tests/test_pigmentation.py::*",
     "tests/test_cli.py::test_demo_main_job",
+    "tests/hardware/test_multiplexed.py::test_firmware_*", "tests/test_multiplex.py::test_multiplexed_beats_*",
     "tests/test_near_light.py::test_near_light_beats_directional_on_the_render*",
+    "tests/test_led_calibration.py::*",
     "tests/test_polarised_bench.py::test_without_interreflection_least_squares_on_the_crossed_images_is_nearly_exact",
     "tests/test_polarised_bench.py::test_crossed_images_are_the_best_choice_on_the_patches",
     "tests/test_polarised_bench.py::test_shallow_groove_crossed_wins_at_low_albedo_total_at_high",
@@ -48,6 +51,7 @@ SLOW: tuple[str, ...] = (
     "tests/test_specular_shape.py::test_fit_scale_handles_camera_units",
     "tests/test_interreflection_calibration.py::test_cli_calibrate_then_reuse_the_weight",
     "tests/test_interreflection_bench.py::*",
+    "tests/test_nayar.py::*",
     "tests/test_interreflection_methods.py::test_albedo_extrapolation_recovers_the_v_groove_slope_exactly",
     "tests/test_io.py::test_diligent_importer_keeps_16_bits",
     "tests/test_polarisation_cli.py::test_specular_table_from_fitted_outputs_then_used_by_skin_type",
@@ -59,10 +63,15 @@ SLOW: tuple[str, ...] = (
     "tests/test_capture_cli.py::test_polarised_simulated_capture_separates_the_true_specular_light*",
     *(f"tests/test_physics_bench.py::test_{t}*" for t in ("interreflection", "lambertian", "a_glossy", "subsurface", "loader")),
     "tests/test_fuzz.py::*",
+    "tests/test_study_run.py::*",
+    "tests/test_study_compare.py::*",
+    "tests/test_study_browse.py::*",
     "tests/test_reliability.py::test_sigterm_while_writing_leaves_no_part_folder",
     "tests/test_reliability.py::test_sigterm_during_a_capture_keeps_the_frames_as_incomplete",
     "tests/test_reliability.py::test_reconstruct_a_folder_of_non_utf8_names_into_a_non_utf8_output",
     "tests/hardware/test_capture.py::test_a_reset_that_keeps_coming_back_fails_into_the_incomplete_file",
+    *(f"tests/test_alignment.py::test_{t}*" for t in ("estimated", "aligned", "rotated", "too_large", "settings", "cli",
+                                                        "sequential", "static_diligent")),
 )
 
 
@@ -76,6 +85,42 @@ def shared_data() -> Path:
             pytest.fail(msg)
         pytest.skip(msg)
     return SHARED_DATA
+
+
+@pytest.fixture(scope="session")
+def small_study(tmp_path_factory) -> tuple[Path, Path]:
+    """``(manifest, study folder)``: a finished study of 3 subjects × 2 visits at 64 px (2 worker threads; S001 and
+    S003 treated, S002 placebo) whose S003 V0 acquisition was overwritten mid-file before the run (it failed
+    alone, its pair was not compared). Shared: copy the folders before changing anything in them."""
+    import csv
+
+    import numpy as np
+
+    from napari_skinps.study.run import run_study
+    from napari_skinps.study.settings import settings_from_dict
+    from napari_skinps.synthetic.study import make_synthetic_study
+
+    root = tmp_path_factory.mktemp("small_study")
+    manifest = make_synthetic_study(root / "data", n_subjects=3, n_visits=2, size=64, seed=3)
+    row = next(r for r in csv.DictReader(manifest.open()) if (r["subject_id"], r["visit"]) == ("S003", "V0"))
+    corrupt = manifest.parent / row["acquisition"]
+    data = bytearray(corrupt.read_bytes())
+    data[len(data) // 2:len(data) // 2 + 4096] = np.random.default_rng(0).integers(0, 256, 4096, np.uint8).tobytes()
+    corrupt.write_bytes(bytes(data))
+    settings = settings_from_dict({"measurement": {"cutoff_mm": 2.0}})  # a 6.4 mm field: λc 2 mm
+    run_study(manifest, root / "study", settings, workers=2, processes=False)
+    return manifest, root / "study"
+
+
+@pytest.fixture
+def study_copy(small_study, tmp_path) -> tuple[Path, Path]:
+    """A private copy of ``small_study``'s data and study folder: ``(manifest, study folder)``."""
+    import shutil
+
+    manifest, out = small_study
+    shutil.copytree(manifest.parent, tmp_path / "data")
+    shutil.copytree(out, tmp_path / "study")
+    return tmp_path / "data" / manifest.name, tmp_path / "study"
 
 
 @pytest.hookimpl(tryfirst=True)  # before -m deselects by these markers

@@ -58,10 +58,10 @@ def test_curl_is_zero_on_gradients_of_a_height_field_and_adjoint_is_exact():
 
 def test_registry_lists_the_methods_and_unknown_method_lists_them():
     assert set(CORRECTION_METHODS) == {"auto", "segmentation", "gradient_spread", "albedo_extrapolation",
-                                       "diffusion_deconvolution"}
+                                       "diffusion_deconvolution", "nayar1991"}
     g = {c: _grad(np.zeros((16, 16))) for c in RGB}
     with pytest.raises(InterreflectionError, match="albedo_extrapolation, auto, diffusion_deconvolution, "
-                                                   "gradient_spread, segmentation"):
+                                                   "gradient_spread, nayar1991, segmentation"):
         correct_interreflection(g, method="magic", pixel_size_mm=PS)
 
 

@@ -48,7 +48,7 @@ def test_folder_and_memory_give_the_same_correction_and_it_deepens_red(sample):
 def test_settings_refuse_bad_options_before_any_work():
     with pytest.raises(InterreflectionError, match="unknown correction method 'bogus'; valid methods: "
                                                    "albedo_extrapolation, auto, diffusion_deconvolution, "
-                                                   "gradient_spread, segmentation"):
+                                                   "gradient_spread, nayar1991, segmentation"):
         CorrectionSettings(method="bogus")
     with pytest.raises(InterreflectionError, match="unknown integrator 'poisson'"):
         CorrectionSettings(integrator="poisson")

@@ -58,7 +58,8 @@ def test_contributions(manifest):
     assert ".tif" in writers["napari-skinps.write_height"].filename_extensions
     assert [s.display_name for s in c.sample_data] == ["Synthetic skin patch (forehead)",
                                                        "ColorChecker chart photograph (calibration)",
-                                                       "Polarised skin capture (parallel + crossed)"]
+                                                       "Polarised skin capture (parallel + crossed)",
+                                                       "Pigmented skin (melanin and haemoglobin maps known)"]
     assert [w.display_name for w in c.widgets][0] == "Reconstruction"
     assert {w.command for w in c.widgets} <= {cmd.id for cmd in c.commands}
 

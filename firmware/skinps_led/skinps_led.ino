@@ -9,6 +9,9 @@
 // Line protocol, 115200 8N1:  <seq> <VERB> [args...]*<CRC-8/SMBUS in 2 hex digits>\n
 // Replies:  <seq> ACK <VERB> [payload...]*CC   or   <seq> NAK <code> <NAME> [detail...]*CC
 // Events:   0 EVT BOOT SKINPS-LED <version>*CC,  0 EVT OVERTEMP TEMP=<C>*CC
+// MULTI <us> <idx>:<colour>:<permille> ...: several dies in one exposure (spectral multiplexing), each at its
+// own relative drive; realised as on-time within the exposure (centred), so any die pin works and the camera,
+// which integrates the whole pulse, records permille/1000 of the die's full-drive light.
 // Optional motorised analyser (HAVE_ANALYSER 1): a hobby servo turns the linear polariser in front of the lens
 // between PAR (parallel to the LED polarisers) and CROSS; "POL PAR|CROSS" replies once it has settled.
 
@@ -30,7 +33,9 @@
 #define N_LEDS 4
 #define N_COLOURS 4
 #define MAX_LINE 128                 // bytes per frame including "*CC\n"
-#define MAX_TOKENS 10
+#define MAX_TOKENS 12
+#define MAX_MULTI_DIES 6             // dies per MULTI (keeps request and reply within MAX_LINE)
+#define FULL_DRIVE_PERMILLE 1000
 #define SETTLE_US 200UL              // die on -> trigger asserted, in TRIGGER <idx> <colour>
 #define MIN_EXPOSURE_US 1UL
 #define MAX_EXPOSURE_US 2000000UL
@@ -269,6 +274,91 @@ static void turnAnalyser(int8_t state) {
 }
 #endif
 
+// Parse "<idx>:<colour>:<permille>" (permille 1..1000); false if malformed or out of range.
+static bool parseDie(const char *token, int *led, int *colour, int *permille) {
+  char idx[2] = {token[0], '\0'}, col[2] = {0, '\0'};
+  if (token[0] == '\0' || token[1] != ':' || token[2] == '\0' || token[3] != ':') return false;
+  col[0] = token[2];
+  *led = ledIndex(idx);
+  *colour = colourIndex(col);
+  const char *p = token + 4;
+  if (*p == '\0' || strlen(p) > 4) return false;
+  for (const char *q = p; *q; q++) if (*q < '0' || *q > '9') return false;
+  *permille = atoi(p);
+  return true;
+}
+
+// Hold the camera trigger for us microseconds with the dies of level[][] lit: a die at full drive is lit before
+// the trigger (after SETTLE_US); a dimmer one is lit for permille/1000 of the exposure, centred in it.
+static unsigned long exposeMulti(unsigned long us, const uint16_t level[N_LEDS][N_COLOURS]) {
+  unsigned long start[N_LEDS][N_COLOURS], stop[N_LEDS][N_COLOURS];
+  for (int i = 0; i < N_LEDS; i++)
+    for (int c = 0; c < N_COLOURS; c++) {
+      unsigned long on = (unsigned long)((unsigned long long)us * level[i][c] / FULL_DRIVE_PERMILLE);
+      start[i][c] = (us - on) / 2;
+      stop[i][c] = start[i][c] + on;
+      if (level[i][c] == FULL_DRIVE_PERMILLE) writeDie(i, c, true);
+    }
+  delayMicroseconds(SETTLE_US);
+  unsigned long t0 = micros(), elapsed = 0;
+  digitalWrite(TRIGGER_PIN, TRIGGER_ON);
+  while ((elapsed = (unsigned long)(micros() - t0)) < us) {
+    for (int i = 0; i < N_LEDS; i++)
+      for (int c = 0; c < N_COLOURS; c++) {
+        if (level[i][c] == 0 || level[i][c] == FULL_DRIVE_PERMILLE) continue;
+        bool want = elapsed >= start[i][c] && elapsed < stop[i][c];
+        if (want != (bool)(lit[i] & (1u << c))) writeDie(i, c, want);
+      }
+    pollBusy();
+  }
+  digitalWrite(TRIGGER_PIN, TRIGGER_OFF);
+  unsigned long actual = micros() - t0;
+  allOff();
+  return actual;
+}
+
+// MULTI <us> <idx>:<colour>:<permille> [...]: every die off, the listed dies lit at their drive for one
+// exposure of <us>, then all off. Reply: N= US= LEDS= (dies lit) ACT= D= (the dies, canonical order).
+static void multi(const char *seqText, char **arg, int nargs) {
+  if (nargs < 2 || nargs > 1 + MAX_MULTI_DIES)
+    return nak(seqText, E_BAD_ARGUMENT, "MULTI takes <us> and 1..6 dies <idx>:<colour>:<permille>");
+  unsigned long us;
+  if (!parseMicros(arg[0], &us)) return nak(seqText, E_BAD_ARGUMENT, "microseconds not an integer in range");
+  uint16_t level[N_LEDS][N_COLOURS];
+  memset(level, 0, sizeof(level));
+  for (int k = 1; k < nargs; k++) {
+    int led, colour, permille;
+    if (!parseDie(arg[k], &led, &colour, &permille))
+      return nak(seqText, E_BAD_ARGUMENT, "die not <idx>:<colour>:<permille>");
+    if (led < 0) return nak(seqText, E_BAD_ARGUMENT, "index not in 0..3");
+    if (colour < 0) return nak(seqText, E_BAD_ARGUMENT, "colour not one of R,G,B,W");
+    if (permille < 1 || permille > FULL_DRIVE_PERMILLE) return nak(seqText, E_BAD_ARGUMENT, "permille not in 1..1000");
+    if (level[led][colour]) return nak(seqText, E_BAD_ARGUMENT, "die listed twice");
+    level[led][colour] = (uint16_t)permille;
+  }
+  if (overTemp) return nak(seqText, E_OVER_TEMPERATURE, "heat sink at or above limit");
+  allOff();
+  uint8_t dies[N_LEDS];
+  char leds[N_LEDS + 1], echo[MAX_MULTI_DIES * 9 + 1] = "";  // "3:W:1000," per die
+  for (int i = 0; i < N_LEDS; i++) {
+    dies[i] = 0;
+    for (int c = 0; c < N_COLOURS; c++) {
+      if (!level[i][c]) continue;
+      dies[i] |= (uint8_t)(1u << c);
+      char one[16];
+      snprintf(one, sizeof(one), "%s%d:%c:%u", echo[0] ? "," : "", i, COLOUR_LETTER[c], (unsigned)level[i][c]);
+      strncat(echo, one, sizeof(echo) - strlen(echo) - 1);
+    }
+  }
+  unsigned long actual = exposeMulti(us, level);
+  triggerCount++;
+  static const char HEX_DIGITS[] = "0123456789ABCDEF";
+  for (int i = 0; i < N_LEDS; i++) leds[i] = HEX_DIGITS[dies[i]];
+  leds[N_LEDS] = '\0';
+  snprintf(reply, sizeof(reply) - 4, "%s ACK MULTI N=%lu US=%lu LEDS=%s ACT=%lu D=%s", seqText, triggerCount, us,
+           leds, actual, echo);
+}
+
 // ---- commands (each fills reply with a body, without "*CC") -------------------------------------------
 static void execute(const char *seqText, char **tok, int n) {
   const char *verb = tok[1];
@@ -276,7 +366,7 @@ static void execute(const char *seqText, char **tok, int n) {
   char **arg = tok + 2;
   if (strcmp(verb, "ID") == 0) {
     if (nargs != 0) return nak(seqText, E_BAD_ARGUMENT, "ID takes 0 arguments");
-    snprintf(reply, sizeof(reply) - 4, "%s ACK ID %s %s PROTO=%d LEDS=%d%s", seqText, FIRMWARE_NAME,
+    snprintf(reply, sizeof(reply) - 4, "%s ACK ID %s %s PROTO=%d LEDS=%d MULTI=1%s", seqText, FIRMWARE_NAME,
              FIRMWARE_VERSION, PROTOCOL_VERSION, N_LEDS, HAVE_ANALYSER ? " POL=1" : "");
   } else if (strcmp(verb, "LED") == 0) {
     if (nargs != 3) return nak(seqText, E_BAD_ARGUMENT, "LED takes 3 arguments");
@@ -332,6 +422,8 @@ static void execute(const char *seqText, char **tok, int n) {
     if (pulse) allOff();
     snprintf(reply, sizeof(reply) - 4, "%s ACK TRIGGER N=%lu C=%c US=%lu LEDS=%s ACT=%lu", seqText, triggerCount,
              COLOUR_LETTER[colour], exposureUs[colour], leds, actual);
+  } else if (strcmp(verb, "MULTI") == 0) {
+    multi(seqText, arg, nargs);
   } else if (strcmp(verb, "STATUS") == 0) {
     if (nargs != 0) return nak(seqText, E_BAD_ARGUMENT, "STATUS takes 0 arguments");
     char leds[N_LEDS + 1], t[16];
@@ -352,7 +444,7 @@ static void execute(const char *seqText, char **tok, int n) {
     nak(seqText, E_NOPOL, "no analyser fitted");
 #endif
   } else {
-    nak(seqText, E_UNKNOWN_COMMAND, "not one of ID,LED,ALLOFF,EXPOSE,TRIGGER,STATUS,POL");
+    nak(seqText, E_UNKNOWN_COMMAND, "not one of ID,LED,ALLOFF,EXPOSE,TRIGGER,MULTI,STATUS,POL");
   }
 }
 

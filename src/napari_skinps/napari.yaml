@@ -22,6 +22,9 @@ contributions:
     - id: napari-skinps.sample_polarised_skin
       title: Load a polarised skin capture (for the Polarisation dock)
       python_name: napari_skinps._napari.sample_data:polarised_skin
+    - id: napari-skinps.sample_pigmented_skin
+      title: Load a pigmented skin capture (nevi, erythema; for the Pigmentation dock)
+      python_name: napari_skinps._napari.sample_data:pigmented_skin
     - id: napari-skinps.reconstruction_widget
       title: Photometric-stereo reconstruction dock
       python_name: napari_skinps._widgets.reconstruction:ReconstructionWidget
@@ -46,6 +49,12 @@ contributions:
     - id: napari-skinps.polarisation_widget
       title: Polarisation dock (specular/diffuse separation, DOP, Umov table, shape from specular)
       python_name: napari_skinps._widgets.polarisation:PolarisationWidget
+    - id: napari-skinps.pigmentation_widget
+      title: Pigmentation dock (melanin and haemoglobin maps from the albedo, ROI statistics)
+      python_name: napari_skinps._widgets.pigmentation:PigmentationWidget
+    - id: napari-skinps.study_widget
+      title: Study dock (a study folder's acquisitions and status, their layers, before/after pairs, re-run one)
+      python_name: napari_skinps._widgets.study:StudyWidget
   readers:
     - command: napari-skinps.get_reader
       filename_patterns: ["*.skinps.tif", "*.skinps.tiff", "*.txt"]
@@ -69,6 +78,9 @@ contributions:
     - command: napari-skinps.sample_polarised_skin
       key: polarised_skin
       display_name: Polarised skin capture (parallel + crossed)
+    - command: napari-skinps.sample_pigmented_skin
+      key: pigmented_skin
+      display_name: Pigmented skin (melanin and haemoglobin maps known)
   widgets:
     - command: napari-skinps.reconstruction_widget
       display_name: Reconstruction
@@ -86,3 +98,7 @@ contributions:
       display_name: Validation
     - command: napari-skinps.polarisation_widget
       display_name: Polarisation
+    - command: napari-skinps.pigmentation_widget
+      display_name: Pigmentation
+    - command: napari-skinps.study_widget
+      display_name: Study

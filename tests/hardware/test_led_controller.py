@@ -22,24 +22,11 @@ from napari_skinps.hardware.protocol import crc8, decode_frame, encode_frame
 
 import firmware_host  # tests/hardware/firmware_host.py
 
-TRANSPORT = "pty" if os.name == "posix" else "socket"
+TRANSPORT = "pty" if os.name == "posix" else "socket"  # as conftest.py's server and controller fixtures
 FAST = {"timeout_s": 0.1, "retries": 2, "reconnect_timeout_s": 1.0, "open_timeout_s": 1.0}
 #: The thesis rig's sequence: 4 lights × red, green, blue (§4.5.1), exposures longer for red and green.
 EXPOSURES_US = {"red": 3000, "green": 2500, "blue": 1500}
 SEQUENCE = [(index, colour) for index in range(4) for colour in ("red", "green", "blue")]
-
-
-@pytest.fixture
-def server():
-    with SimulatorServer(DeviceSimulator(time_scale=0), transport=TRANSPORT) as srv:
-        yield srv
-    assert srv.errors == []
-
-
-@pytest.fixture
-def controller(server):
-    with LedController.open(server.url, **FAST) as ctl:
-        yield ctl
 
 
 def run_sequence(controller):

@@ -51,3 +51,12 @@ def polarised_skin() -> list[tuple]:
     from .layers import acquisition_layers
 
     return acquisition_layers(polarised_sample(), name="polarised skin")
+
+
+def pigmented_skin() -> list[tuple]:
+    """Layers of :func:`napari_skinps.synthetic.chromophores.pigmented_sample` (red, green, blue; nevi and
+    erythema of known melanin and haemoglobin), for the Pigmentation dock after a reconstruction."""
+    from .layers import acquisition_layers
+    from ..synthetic.chromophores import pigmented_sample
+
+    return acquisition_layers(pigmented_sample().acquisition, name="pigmented skin")

@@ -12,6 +12,8 @@ Docks (one per file; napari.yaml names them)
     interreflection  "Interreflection correction": segmentation / gradient-spread methods, before/after
     validation       "Validation": register a reference height map, overlay, RMS and l2 table
     polarisation     "Polarisation": separation, DOP, Umov table, shape from specular
+    pigmentation     "Pigmentation": melanin and haemoglobin maps over the relief, ROI statistics
+    study            "Study": a study folder's acquisitions and status, their layers, before/after, re-run one
 
 Shared parts
 ------------
@@ -27,7 +29,9 @@ Shared parts
     _capture_jobs      the Capture dock's worker bodies (Qt-free)
     _calibration_jobs  the Calibration dock's worker bodies (Qt-free)
     _interreflection_jobs  the Interreflection correction dock's worker bodies (Qt-free)
+    _study_parts       the Study dock's layers (row, before/after) and re-run job (Qt-free)
     _calibration_inputs, _calibration_lights, _calibration_rig, _calibration_scale   rows of the Calibration dock
+    _calibration_leds  the Calibration dock's LED tab (chrome sphere at two positions, flat target)
     viewer3d           the PyVista 3D window; Surface3D: the Surface layer in napari's 3D mode only
     launch             open napari on an acquisition with the Reconstruction dock (``skinps view``)
 """

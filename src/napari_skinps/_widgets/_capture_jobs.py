@@ -30,11 +30,11 @@ def camera_spec(backend: str, device: str) -> str:
 
 
 def connect_job(port: str, camera: str, *, calibration=None, sim_settings=None, controller_options=None,
-                sim_analyser: bool = True):
+                sim_analyser: bool = True, camera_options=None):
     """Open the rig (may take seconds: boards reset when their port opens); the simulated rig has a motorised
-    analyser unless ``sim_analyser=False``."""
+    analyser unless ``sim_analyser=False``; ``camera_options`` e.g. ``{"sensor": "rgb"}`` (multiplexing)."""
     return open_rig(port, camera=camera, calibration=calibration, sim_settings=sim_settings,
-                    controller_options=controller_options, sim_analyser=sim_analyser)
+                    controller_options=controller_options, sim_analyser=sim_analyser, camera_options=camera_options)
 
 
 def preview_frames(rig, *, colour: str, exposure_us: int, stop: threading.Event, interval_s: float = 0.1):

@@ -2,7 +2,9 @@
 
 ``WorkerDockMixin`` expects the dock to have magicgui ``status`` and ``error`` labels, a ``progress`` bar and an
 ``_update_enabled()`` method; ``_start`` shows the progress bar as busy (for library calls that report no
-progress; ``busy=False`` for those that do), routes the result to a callback and an exception to the error label. ``disconnect_quietly``
+progress; ``busy=False`` for those that do), routes the result to a callback and an exception to the error label. ``_report`` relays a
+library call's ``progress(message, fraction)`` from the worker thread to the dock's ``_relay.progress`` signal, and
+``_on_progress`` (connected to it) shows it. ``disconnect_quietly``
 disconnects a callback from a napari event or Qt signal that may already be gone.
 """
 
@@ -35,6 +37,16 @@ class WorkerDockMixin:
         worker.finished.connect(self._on_finished)
         self._update_enabled()
         worker.start()
+
+    def _report(self, message: str, fraction: float) -> None:  # called in the worker thread
+        try:
+            self._relay.progress.emit(message, float(fraction))
+        except RuntimeError:  # the dock was closed meanwhile
+            pass
+
+    def _on_progress(self, message: str, fraction: float) -> None:
+        self.status.value = message
+        self.progress.value = int(round(100 * min(max(fraction, 0.0), 1.0)))
 
     def _on_error(self, exc: Exception) -> None:
         # napari's worker also posts the exception as an error notification

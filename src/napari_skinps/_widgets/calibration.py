@@ -114,6 +114,10 @@ class CalibrationWidget(WorkerDockMixin, QWidget):
                                ("lights", self.lights.widgets), ("flat field", self.rig.flat_widgets),
                                ("scale", self.scale.widgets)):
             self.tabs.addTab(Container(widgets=widgets).native, title)
+        from ._calibration_leds import LEDSteps  # near LEDs: its own layer choices and button state
+
+        self.leds = LEDSteps(self)
+        self.tabs.addTab(Container(widgets=self.leds.widgets).native, "LEDs")
         bottom = Container(widgets=[self.path, self.device, self.save_button, self.progress, self.status,
                                     self.error])
         layout = scrolled_layout(self)

@@ -8,7 +8,9 @@ acquisition is added as layers carrying it in their metadata, so the Reconstruct
 The progress bar counts frames taken (the capture reports before each frame how many are done; the status says
 "k of n frames taken"); after an abort or a fault it stays at the frames taken, which are kept in the
 incomplete file. The simulated rig's image size is the library's (``hardware.camera_sim.DEFAULT_SIM_SETTINGS``,
-as ``skinps capture --simulate``).
+as ``skinps capture --simulate``). "multiplexed" takes 4 RGB frames with three LEDs lit at once
+(``CapturePlan.multiplexed``, docs/multiplexing.md); the simulated rig's camera is RGB when it is ticked at
+connection time.
 """
 
 from __future__ import annotations
@@ -76,6 +78,9 @@ class CaptureWidget(WorkerDockMixin, QWidget):
                                      value=DEFAULT_EXPOSURES_US[c]) for c in COLOURS}
         self.white = CheckBox(text="also white", value=False)
         self.polarised = CheckBox(text="polarised (parallel, then crossed)", value=False)
+        self.multiplexed = CheckBox(text="multiplexed (4 RGB frames)", value=CapturePlan.multiplexed,
+                                    tooltip="frame k lights LED k red, LED k+1 green, LED k+2 blue at once (needs an "
+                                            "RGB camera; tick it before connecting the simulated rig)")
         self.subject_id = LineEdit(label="subject ID", value="", tooltip="pseudonymous code such as S017, never a name")
         self.site = LineEdit(label="body site", value="")
         self.output = FileEdit(label="save as", mode="w", filter="*.skinps.tif", value="")
@@ -90,7 +95,7 @@ class CaptureWidget(WorkerDockMixin, QWidget):
         row = lambda *w: Container(widgets=list(w), layout="horizontal", labels=False)  # noqa: E731
         self._form = Container(widgets=[
             self.port, self.refresh_button, self.camera, self.camera_device, self.calibration, self.connect_button,
-            self.rig_label, self.preview, *self.exposures.values(), row(self.white, self.polarised),
+            self.rig_label, self.preview, *self.exposures.values(), row(self.white, self.polarised), self.multiplexed,
             self.subject_id, self.site, self.output, row(self.capture_button, self.abort_button),
             self.continue_button, self.progress, self.status, self.error])
         layout = scrolled_layout(self)
@@ -135,8 +140,9 @@ class CaptureWidget(WorkerDockMixin, QWidget):
         from napari.qt.threading import create_worker
 
         spec = camera_spec(self.camera.value, self.camera_device.value)
+        rgb = {"sensor": "rgb"} if self.multiplexed.value and spec == "sim" else None  # what multiplexing needs
         worker = create_worker(connect_job, self.port.value, spec, calibration=self._calibration_path(),
-                               sim_settings=self.sim_settings, _ignore_errors=True)
+                               sim_settings=self.sim_settings, camera_options=rgb, _ignore_errors=True)
         self._start(worker, self._on_connected, f"connecting to {self.port.value}…")
 
     def _on_connected(self, rig) -> None:
@@ -202,7 +208,8 @@ class CaptureWidget(WorkerDockMixin, QWidget):
         """The capture plan the fields describe (raises :class:`CaptureSetupError` for bad values)."""
         colours = COLOURS if self.white.value else COLOURS[:3]
         return CapturePlan(exposures_us={c: int(self.exposures[c].value) for c in colours}, colours=colours,
-                           polariser_states=("parallel", "crossed") if self.polarised.value else ("none",))
+                           polariser_states=("parallel", "crossed") if self.polarised.value else ("none",),
+                           multiplexed=self.multiplexed.value)
 
     def capture(self, *_):
         """Stop the preview, then capture in a worker; the result is added as layers."""

@@ -13,7 +13,7 @@ import threading
 import time
 
 import numpy as np
-from magicgui.widgets import CheckBox, ComboBox, Container, Label, ProgressBar, PushButton
+from magicgui.widgets import CheckBox, ComboBox, Container, FileEdit, Label, ProgressBar, PushButton
 from qtpy.QtCore import QCoreApplication, QEvent, QObject, QTimer, Signal
 from qtpy.QtWidgets import QFileDialog, QWidget
 
@@ -21,6 +21,7 @@ from ..acquisition import CHANNELS, DERIVED_GREY
 from .._napari.layers import ACQUISITION_KEY, CHANNEL_KEY, GROUP_KEY, KIND_KEY, auto_z_exaggeration, main_channel
 from ..errors import SkinpsError
 from ..reconstruction.photometric_stereo import PS_METHOD_CHOICES
+from ..reconstruction.alignment import alignment_summary
 from ..reconstruction.pipeline import INTEGRATOR_CHOICES, ReconstructionSettings, summary_text
 from ._jobs import Cancelled, cancellable, load_job, reconstruct_steps
 from ._coords import pixel_size_of
@@ -78,6 +79,13 @@ class ReconstructionWidget(WorkerDockMixin, QWidget):
                                   value=ReconstructionSettings.ps_method,
                                   tooltip="lsq: least squares; robust: trimmed least squares + Tukey IRLS (many "
                                           "lights with shadows and highlights)")
+        self.align = CheckBox(text="Align frames", value=ReconstructionSettings.align,
+                              tooltip="register every frame to the first before photometric stereo (subject "
+                                      "motion: subpixel shift + rotation); the motion per frame is in the report")
+        self.near_light = FileEdit(label="near-light LEDs", mode="r", filter="LED positions (*.txt)", nullable=True,
+                                   tooltip="leds.txt: one row per image 'x y z' or 'x y z dx dy dz mu' (mm, camera "
+                                           "frame); empty: the calibration's LEDs if it has them, else distant lights")
+        self.near_light_note = Label(value="")
         self.run_button = PushButton(text="Run")
         self.cancel_button = PushButton(text="Cancel", enabled=False,
                                         tooltip="stop after the step that is running (nothing is added)")
@@ -94,7 +102,8 @@ class ReconstructionWidget(WorkerDockMixin, QWidget):
         channel_row.margins = (0, 0, 0, 0)
         self._form = Container(widgets=[
             self.acquisition, self.open_button, Label(value="channels"), channel_row, self.integrator,
-            self.ps_method, Container(widgets=[self.run_button, self.cancel_button], layout="horizontal",
+            self.ps_method, self.align, self.near_light, self.near_light_note,
+            Container(widgets=[self.run_button, self.cancel_button], layout="horizontal",
                                    labels=False), self.progress, self.status, self.results, self.error,
             self.view3d_button])
         layout = scrolled_layout(self)
@@ -106,6 +115,7 @@ class ReconstructionWidget(WorkerDockMixin, QWidget):
         self.run_button.changed.connect(self.run)
         self.cancel_button.changed.connect(self.cancel)
         self.view3d_button.changed.connect(self.open_3d_view)
+        self.near_light.changed.connect(self._update_near_light_note)
         for ev in (napari_viewer.layers.events.inserted, napari_viewer.layers.events.removed):
             ev.connect(self._refresh_acquisitions)
         self._refresh_acquisitions()
@@ -139,7 +149,24 @@ class ReconstructionWidget(WorkerDockMixin, QWidget):
         for ch, box in self.channel_boxes.items():
             box.enabled = ch in available
             box.value = acq is not None and ch in acq.channels
+        self._update_near_light_note()
         self._update_enabled()
+
+    def _update_near_light_note(self, *_):
+        """Say where the near lights come from: the file, the acquisition's calibration, or none (distant)."""
+        from ..reconstruction.near_light import leds_from_acquisition
+
+        acq = self.acquisition.value
+        if self.near_light.value is not None:
+            self.near_light_note.value = "near light: from the file"
+            return
+        try:
+            leds = None if acq is None else leds_from_acquisition(acq)
+        except SkinpsError as exc:
+            self.near_light_note.value = f"calibration LEDs unreadable: {exc}"
+            return
+        self.near_light_note.value = (f"near light: {len(leds)} LEDs from calibration" if leds else
+                                      "distant lights (no leds.txt, no LEDs in the calibration)")
 
     def _update_enabled(self):
         busy = self.worker is not None
@@ -184,9 +211,19 @@ class ReconstructionWidget(WorkerDockMixin, QWidget):
         if acq is None or not channels:
             self._show_error("choose an acquisition and tick at least one channel")
             return
+        near = None
+        if self.near_light.value is not None:
+            from ..reconstruction.near_light import read_leds_txt
+
+            try:
+                near = read_leds_txt(self.near_light.value, n_images=acq.n_lights)
+            except SkinpsError as exc:
+                self._show_error(f"near-light LEDs: {exc}")
+                return
         try:
             settings = ReconstructionSettings(channels=tuple(channels), integrator=self.integrator.value,
-                                              ps_method=self.ps_method.value)
+                                              ps_method=self.ps_method.value, align=self.align.value,
+                                              near_light=near)
         except SkinpsError as exc:
             self._show_error(str(exc))
             return
@@ -207,16 +244,6 @@ class ReconstructionWidget(WorkerDockMixin, QWidget):
         if self.worker is not None:
             self._cancel.set()
             self.status.value = "cancelling…"
-
-    def _report(self, message: str, fraction: float) -> None:  # called in the worker thread
-        try:
-            self._relay.progress.emit(message, float(fraction))
-        except RuntimeError:  # the dock was closed meanwhile
-            pass
-
-    def _on_progress(self, message: str, fraction: float) -> None:
-        self.status.value = message
-        self.progress.value = int(round(100 * min(max(fraction, 0.0), 1.0)))
 
     def _on_layers(self, result) -> None:
         """Layers are ready (the worker goes on): the visible ones are drawn first and the wait timed.
@@ -240,7 +267,7 @@ class ReconstructionWidget(WorkerDockMixin, QWidget):
         self.timings = {**timings, "gui": time.perf_counter() - t}
         self._layers_shown = True
         self._update_enabled()
-        self.results.value = summary_text(rec, {})
+        self.results.value = self._summary({})
         self.status.value = "evaluating…"
         QTimer.singleShot(0, self._on_drawn)  # runs once the event loop has drawn the new layers
 
@@ -251,7 +278,7 @@ class ReconstructionWidget(WorkerDockMixin, QWidget):
         self._shown.set()
         self._add_pending()
         if self.reconstruction is not None:
-            self.results.value = summary_text(self.reconstruction, {}) + "\n" + self.timing_text()
+            self.results.value = self._summary({}) + "\n" + self.timing_text()
 
     def _add_pending(self) -> None:
         pending, self._pending = self._pending, []
@@ -264,6 +291,12 @@ class ReconstructionWidget(WorkerDockMixin, QWidget):
         if added and shown:  # in the list's order: right above the first shown (the albedo), below the relief
             layers = self.viewer.layers
             layers.move_multiple([layers.index(ly) for ly in added], layers.index(shown[0]) + 1)
+
+    def _summary(self, errors) -> str:
+        """The pipeline's summary of the last run, and how far its frames moved when they were aligned."""
+        rec = self.reconstruction
+        return "\n".join(x for x in (summary_text(rec, errors), alignment_summary(rec.parameters.get("alignment")))
+                         if x)
 
     def timing_text(self) -> str:
         """What the user waited beside what was computed (one line), from :attr:`timings`."""
@@ -279,8 +312,7 @@ class ReconstructionWidget(WorkerDockMixin, QWidget):
         if "_failed" in errors:
             self._show_error(errors.pop("_failed"))
         if self.reconstruction is not None:
-            self.results.value = "\n".join(
-                x for x in (summary_text(self.reconstruction, errors), self.timing_text()) if x)
+            self.results.value = "\n".join(x for x in (self._summary(errors), self.timing_text()) if x)
         self.status.value = "done"
         self.progress.value = 100
 

@@ -11,6 +11,8 @@ Modules
     exposure           Exposure balance on the neutral patches and channel crosstalk (thesis §4.5.2).
     sphere             A sphere's silhouette fitted by a circle, and its surface normals.
     lights             Light directions from a chrome (mirror) sphere: the specular highlights.
+    leds               Near-LED positions from a chrome sphere at known positions; direction, µ, intensity from a plane.
+    workflow_leds      The LED step (LEDSettings, run_leds) for ``skinps calibrate leds`` and the dock.
     intensities        Relative light intensities from a matte (Lambertian) sphere under known lights.
     flatfield          Flat field: the uneven LED illumination and vignetting over the field, per light and channel.
     scale              Pixel size on the skin, in mm, from a checkerboard or a ruler.

@@ -21,7 +21,11 @@ File layout
      "colour_correction": {...}, "exposure": {...}, "crosstalk": {...},
      "lights": {"light_dirs": [[x, y, z], ...], "light_intensities": [[...], ...], "channels": [...]},
      "flat_field": {"file": "cal.flatfield-<sha>.npz", "sha256": "...", "shape": [K, H, W, C], ...},
-     "pixel_scale": {"pixel_size_mm": ..., ...}, "channels": ["red", "green", "blue"]}
+     "pixel_scale": {"pixel_size_mm": ..., ...}, "channels": ["red", "green", "blue"],
+     "leds": {"version": 1, "columns": [...], "rows": [[x, y, z, dx, dy, dz, mu, Φr, Φg, Φb], ...]}}
+
+``leds`` (optional, versioned; older files read as before): ``skinps calibrate leds``; applied, they go to
+``metadata.extra["calibration_leds"]`` and ``reconstruct`` uses near-light PS with them.
 
 The flat field's file name carries the checksum of its gain maps, so updating a calibration never replaces a
 flat field an older calibration still refers to.
@@ -55,6 +59,7 @@ import numpy as np
 
 from ..errors import InputNotFoundError, OutputExistsError
 from ..acquisition import Acquisition
+from ..reconstruction.near_light import LEDS_EXTRA_KEY, leds_from_json, leds_to_json
 from .exposure import Crosstalk, ExposureBalance, unmix
 from .flatfield import FlatField, correct_flat_field
 from .errors import CalibrationError
@@ -104,6 +109,8 @@ class Calibration:
     flat_field : FlatField or None
         Gain maps (K, H, W, C).
     pixel_scale : PixelScale or None
+    leds : tuple of LED or None
+        Near LEDs (:mod:`~napari_skinps.calibration.leds`), one per image.
     version : int
     """
 
@@ -118,6 +125,7 @@ class Calibration:
     light_intensities: np.ndarray | None = None
     flat_field: FlatField | None = None
     pixel_scale: PixelScale | None = None
+    leds: tuple | None = None
     version: int = CALIBRATION_VERSION
 
     @property
@@ -129,7 +137,7 @@ class Calibration:
         """Parts present, by :data:`CALIBRATION_STEPS` name (plus ``"exposure"``)."""
         have = {"crosstalk": self.crosstalk, "flat_field": self.flat_field,
                 "colour_correction": self.colour_correction, "lights": self.light_dirs,
-                "pixel_size": self.pixel_scale, "exposure": self.exposure}
+                "pixel_size": self.pixel_scale, "exposure": self.exposure, "leds": self.leds}
         return tuple(k for k, v in have.items() if v is not None)
 
     def updated(self, step: str, source: dict | str, **parts) -> "Calibration":
@@ -174,6 +182,9 @@ class Calibration:
             lines.append(f"flat field: {self.flat_field.method}, {tuple(self.flat_field.shape)}")
         if self.pixel_scale is not None:
             lines.append(f"pixel size: {self.pixel_scale.pixel_size_mm:.5g} mm ({self.pixel_scale.method})")
+        if self.leds is not None:
+            d = [float(np.linalg.norm(led.position_mm)) for led in self.leds]
+            lines.append(f"LEDs: {len(self.leds)} near LEDs, {min(d):.1f}–{max(d):.1f} mm from the centre")
         return "\n".join(lines)
 
 
@@ -197,6 +208,7 @@ def _to_json(cal: Calibration, flat_name: str | None) -> dict:
                            "method": ff.method, "options": ff.options, "residual": ff.residual.tolist()}
     else:
         d["flat_field"] = None
+    d["leds"] = None if cal.leds is None else leds_to_json(cal.leds)
     return d
 
 
@@ -289,7 +301,8 @@ def _calibration_from(d: dict, path: Path, version: int) -> Calibration:
         light_dirs=None if not lights.get("light_dirs") else np.asarray(lights["light_dirs"], dtype=np.float64),
         light_intensities=None if lights.get("light_intensities") is None else np.asarray(
             lights["light_intensities"], dtype=np.float64),
-        flat_field=flat, pixel_scale=None if not ps else PixelScale(**ps), version=version)
+        flat_field=flat, pixel_scale=None if not ps else PixelScale(**ps), version=version,
+        leds=None if not d.get("leds") else leds_from_json(d["leds"], str(path)))
 
 
 def _nan_for_null(part: dict) -> dict:
@@ -323,6 +336,9 @@ def check_compatible(acq: Acquisition, cal: Calibration, *, what: str = "the cal
     if cal.light_dirs is not None and len(cal.light_dirs) != acq.n_lights:
         raise CalibrationError(f"{what} has {len(cal.light_dirs)} light directions but the acquisition has "
                                f"{acq.n_lights} images per channel; calibrate the lights of this rig")
+    if cal.leds is not None and len(cal.leds) != acq.n_lights:
+        raise CalibrationError(f"{what} has {len(cal.leds)} LEDs but the acquisition has {acq.n_lights} images "
+                               "per channel; calibrate the LEDs of this rig")
     if cal.flat_field is not None and cal.flat_field.gain.shape[:3] != acq.images.shape[:3]:
         raise CalibrationError(f"{what}'s flat field is {cal.flat_field.gain.shape[:3]} (K, H, W) but the "
                                f"acquisition is {acq.images.shape[:3]}: it must come from the same lights and framing")
@@ -424,13 +440,18 @@ def apply_calibration(acq: Acquisition, cal: Calibration, *, steps=DEFAULT_STEPS
                 li = full
             changes["light_intensities"] = li
         applied.append("lights")
+    leds = {}
+    if "lights" in steps and cal.leds is not None:
+        check_compatible(acq, dataclasses.replace(cal, light_dirs=None, flat_field=None))
+        leds = {LEDS_EXTRA_KEY: leds_to_json(cal.leds)}
+        applied.append("leds")
     set_pixel_size = "pixel_size" in steps and cal.pixel_scale is not None
     if set_pixel_size:
         applied.append("pixel_size")
     record = {"reference": reference, "id": file_id, "device": cal.device, "date": cal.date,
               "version": cal.version, "steps": applied}
     meta = dataclasses.replace(acq.metadata, calibration=acq.metadata.calibration or reference,
-                               extra={**acq.metadata.extra, _APPLIED_KEY: record})
+                               extra={**acq.metadata.extra, **leds, _APPLIED_KEY: record})
     out = acq.replace(metadata=meta, **changes)
     return out.with_pixel_size(cal.pixel_scale.pixel_size_mm) if set_pixel_size else out
 

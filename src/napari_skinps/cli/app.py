@@ -148,6 +148,9 @@ def _add_reconstruct(sub) -> None:
     p.add_argument("--near-light", type=Path, metavar="LEDS_TXT",
                    help="near LEDs: leds.txt, one row per image 'x y z' or 'x y z dx dy dz mu' (mm, camera frame, "
                         "origin at the patch centre); needs the pixel size (docs/near-light.md)")
+    p.add_argument("--align", action="store_true", default=_recon_defaults().align,
+                   help="register every frame to the first before photometric stereo (subject motion: subpixel "
+                        "shift + rotation; the motion per frame goes to report.json; docs/motion.md)")
     _recon_options(p, _recon_defaults())
 
 
@@ -269,7 +272,7 @@ def _run_reconstruction(acq, args, source: str, inputs=()) -> int:
 
         dark["near_light"] = read_leds_txt(args.near_light, n_images=acq.n_lights)
     settings = ReconstructionSettings(channels=_channels(args), integrator=args.integrator, robust=args.robust,
-                                      ps_method=args.ps_method,
+                                      ps_method=args.ps_method, align=getattr(args, "align", False),
                                       **dark)
     rec = reconstruct(acq, settings, progress=progress)
     progress("writing outputs", 1.0)
@@ -278,6 +281,10 @@ def _run_reconstruction(acq, args, source: str, inputs=()) -> int:
                                include_provenance=args.include_provenance)
     print(f"wrote {len(rec.results)} channel(s) to {out.resolve()}  (report: {out.resolve() / 'report.json'})")
     print(summary_text(rec))
+    if rec.parameters.get("alignment"):
+        from ..reconstruction.alignment import alignment_summary
+
+        print(alignment_summary(rec.parameters["alignment"]))
     return 0
 
 
@@ -408,6 +415,8 @@ def _main(argv: list[str] | None) -> int:
 
             return _view(_load(args.path, args) if args.path else load_sample(), args)
         if args.command == "reconstruct":
+            import threading  # scipy's imports (0.3-0.6 s, GIL-bound) run beside the image decoding (cv2, no GIL)
+            threading.Thread(target=lambda: [__import__(m) for m in ("scipy.fft", "scipy.ndimage")], daemon=True).start()
             _check_job_memory(args.path, args)
             Progress(args.quiet)(f"reading {args.path}", 0.0)
             return _run_reconstruction(_load(args.path, args), args, source=args.path.name, inputs=(args.path,))

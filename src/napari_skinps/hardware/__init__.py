@@ -13,10 +13,13 @@ ErrorCode, COLOURS, DIE_WAVELENGTH_NM, N_LEDS   protocol constants (:mod:`.proto
 capture, read_capture                the capture sequence, and reading its files (:mod:`.sequence`)
 CapturePlan, CaptureFrame, CaptureResult, CaptureError, CaptureAborted, CaptureSetupError,
 IncompleteCaptureError, capture_metadata   its records, errors and metadata (:mod:`.capture_records`)
-Rig, open_rig                        controller + camera + calibration as the CLI and the dock open them (:mod:`.rig`)
+Rig, open_rig, RigGeometry           controller + camera + calibration as the CLI and the dock open them; the LED ring's
+                                     geometry (near LEDs of the simulated rig) (:mod:`.rig`)
 
 Cameras: :mod:`.camera` (interface re-exported from :mod:`.camera_base`, the backend registry), backends
-:mod:`.camera_opencv`, :mod:`.camera_replay`, :mod:`.camera_sim`.
+:mod:`.camera_opencv`, :mod:`.camera_replay`, :mod:`.camera_sim` (its scene: :mod:`.sim_scene`, far or near LEDs,
+still or moving skin). Spectral multiplexing (``MULTI``, ``CapturePlan(multiplexed=True)``):
+:mod:`.sequence_multiplexed`; the rig's frame-time model: :mod:`.timing`; output paths: :mod:`.capture_paths`.
 
 Thesis §4.5.1: four LedEngin LZC-A0MD40 RGBW emitters (red 625 nm, green 523 nm, blue 462 nm, white) whose dies a
 microcontroller switches one by one while it sets the camera's integration time per colour.
@@ -46,7 +49,7 @@ from .led_controller import (
     find_controllers,
 )
 from .protocol import COLOURS, DIE_WAVELENGTH_NM, N_LEDS, ErrorCode
-from .rig import Rig, open_rig
+from .rig import Rig, RigGeometry, open_rig
 from .sequence import capture, read_capture
 from .sim_server import FAULTS, SimulatorServer
 from .simulator import DeviceSimulator, TriggerRecord
@@ -75,6 +78,7 @@ __all__ = [
     "LedController",
     "ProtocolError",
     "Rig",
+    "RigGeometry",
     "SimulatorServer",
     "TriggerRecord",
     "TriggerResult",

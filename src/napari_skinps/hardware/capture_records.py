@@ -13,7 +13,7 @@ capture_metadata       the metadata of a new capture: a subject ID is required a
 IncompleteCaptureError a file holds an incomplete capture and was not asked for as such (a ``ValueError``)
 DEFAULT_EXPOSURES_US   exposure per colour when neither the user nor a calibration gives one, µs
 trigger_problem        why a ``TRIGGER`` reply is not the exposure that was asked for (colour, exposure, dies,
-                       trigger count), or None
+                       trigger count), or None; ``multi_problem`` the same for a multiplexed frame's ``MULTI``
 
 Timing terms (all in s, ``time.perf_counter``): a frame's ``frame_s`` runs from its first command to the end of
 its checks; ``exposure_s`` is the trigger pulse the controller measured (``ACT=``, else the commanded time);
@@ -44,6 +44,7 @@ from .protocol import N_LEDS, check_colour, check_exposure_us
 
 __all__ = [
     "DEFAULT_EXPOSURES_US",
+    "multi_problem",
     "trigger_problem",
     "CaptureAborted",
     "CaptureError",
@@ -127,6 +128,13 @@ class CapturePlan:
     dark_fraction, max_dark_fraction : float
         A raw value ≤ ``dark_fraction`` × the saturation level is dark; a frame with more than
         ``max_dark_fraction`` of its pixels dark is flagged ``"dark"`` (LED not lit, lens cap, far too short).
+    multiplexed : bool
+        Spectral multiplexing (``docs/multiplexing.md``): one RGB frame per LED k of ``lights`` with LED k red,
+        LED k+1 green and LED k+2 blue lit at once (``MULTI``), so ``len(lights)`` frames instead of
+        ``len(lights) × 3``. Needs ``colours`` red, green, blue, at least 3 lights, no polariser states and an
+        RGB camera. One frame has one exposure (the longest of ``exposures_us``); the other colours' dies are
+        dimmed by their exposure ratio (:attr:`drive_permille`) so each colour records what its own exposure
+        would have.
     """
 
     exposures_us: Mapping[str, int] = field(default_factory=lambda: dict(DEFAULT_EXPOSURES_US))
@@ -138,6 +146,7 @@ class CapturePlan:
     max_saturated_fraction: float = 0.01
     dark_fraction: float = 0.02
     max_dark_fraction: float = 0.5
+    multiplexed: bool = False
 
     def __post_init__(self):
         colours = tuple(check_colour(c) for c in ((self.colours,) if isinstance(self.colours, str) else
@@ -164,6 +173,10 @@ class CapturePlan:
             value = getattr(self, name)
             if not 0 <= float(value) <= 1:
                 raise CaptureSetupError(f"{name} must be in 0 … 1; got {value!r}")
+        if self.multiplexed and (colours != ("red", "green", "blue") or len(lights) < 3 or states != ("none",)):
+            raise CaptureSetupError(f"a multiplexed capture lights red, green and blue at once from 3 different LEDs "
+                                    f"without polariser states: it needs colours red, green, blue, >= 3 lights, "
+                                    f"polariser_states ('none',); got {colours}, {len(lights)} lights, {states}")
         set_ = lambda name, value: object.__setattr__(self, name, value)  # noqa: E731 (frozen dataclass)
         set_("colours", colours)
         set_("exposures_us", exposures)
@@ -172,12 +185,36 @@ class CapturePlan:
 
     @property
     def steps(self) -> list[tuple[str, int, str]]:
-        """``(polariser state, LED index, colour)`` of every frame, in capture order (colour fastest)."""
+        """``(polariser state, LED index, colour)`` of every frame, in capture order (colour fastest); for a
+        multiplexed plan ``(state, LED lit red, "multi")`` (the dies: :attr:`multiplex_frames`)."""
+        if self.multiplexed:
+            return [("none", i, "multi") for i in self.lights]
         return [(s, i, c) for s in self.polariser_states for i in self.lights for c in self.colours]
 
     @property
     def n_frames(self) -> int:
-        return len(self.polariser_states) * len(self.lights) * len(self.colours)
+        return len(self.steps)
+
+    @property
+    def frame_exposure_us(self) -> int:
+        """Exposure of a multiplexed frame: the longest colour exposure, µs."""
+        return max(self.exposures_us[c] for c in self.colours)
+
+    @property
+    def drive_permille(self) -> dict[str, int]:
+        """Drive of each colour's die in a multiplexed frame, ‰ of full: exposure ratio ``t_c / t_max`` (the
+        exposure-balance calibration's ratios, thesis §4.5.2, moved from the exposure to the LED drive)."""
+        top = self.frame_exposure_us
+        return {c: max(1, round(1000 * self.exposures_us[c] / top)) for c in self.colours}
+
+    @property
+    def multiplex_frames(self) -> list[dict[tuple[int, str], int]]:
+        """Dies of each multiplexed frame ``{(LED, colour): permille}``: frame k lights ``lights[k]`` red,
+        ``lights[k+1]`` green and ``lights[k+2]`` blue (indices mod ``len(lights)``); empty if not multiplexed."""
+        if not self.multiplexed:
+            return []
+        n, drive = len(self.lights), self.drive_permille
+        return [{(self.lights[(k + j) % n], c): drive[c] for j, c in enumerate(self.colours)} for k in range(n)]
 
     @property
     def n_light_images(self) -> int:
@@ -269,8 +306,24 @@ def trigger_problem(result, light: int, colour: str, exposure_us: int, last_coun
         return f"the controller reports a {result.exposure_us} µs exposure, {exposure_us} µs was commanded"
     if result.leds and result.leds != frozenset({(light, colour)}):
         return f"the controller reports dies {sorted(result.leds)} lit, not LED {light} {colour}"
+    return _count_problem(result, last_count)
+
+
+def _count_problem(result, last_count: int | None) -> str | None:
     if last_count is not None and result.count != last_count + 1:
         return (f"trigger count {result.count} after {last_count} (the controller restarted or missed a "
                 "trigger)")
     return None
+
+
+def multi_problem(result, dies: Mapping, exposure_us: int, last_count: int | None) -> str | None:
+    """Why the controller's report of a ``MULTI`` is not the frame that was asked (dies, drives, exposure,
+    trigger count), or None; the counterpart of :func:`trigger_problem` for a multiplexed frame."""
+    if result.leds != frozenset(dies):
+        return f"the controller reports dies {sorted(result.leds)} lit, not {sorted(dies)}"
+    if result.drive is not None and result.drive != dict(dies):
+        return f"the controller reports drives {result.drive}, not {dict(dies)}"
+    if result.exposure_us != exposure_us:
+        return f"the controller reports a {result.exposure_us} µs exposure, {exposure_us} µs was commanded"
+    return _count_problem(result, last_count)
 

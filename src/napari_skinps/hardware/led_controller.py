@@ -3,7 +3,8 @@
 Public objects
 --------------
 LedController      ``LedController.open(port)`` → identify, set_led, all_off, set_exposure, trigger, status,
-                   set_analyser (a motorised analyser, when ``has_analyser``)
+                   set_analyser (a motorised analyser, when ``has_analyser``), multi (several dies at their own
+                   drive in one exposure, when ``has_multi``)
 find_controllers   probe the serial ports for controllers (auto-detection)
 ControllerInfo, ControllerStatus, TriggerResult   records returned by the driver (:mod:`.records`)
 ControllerError, ControllerTimeout, ProtocolError, DeviceError, ConnectionLost   its errors (:mod:`.errors`)
@@ -35,6 +36,7 @@ from .protocol import (
     ANALYSER_LETTERS,
     ANALYSER_STATES,
     CAPABILITY_ANALYSER,
+    CAPABILITY_MULTI,
     COLOUR_LETTERS,
     COLOURS,
     FIRMWARE_NAME,
@@ -44,8 +46,11 @@ from .protocol import (
     Frame,
     check_analyser_state,
     check_colour,
+    check_dies,
     check_exposure_us,
+    format_dies,
     check_index,
+    parse_dies,
     parse_fields,
     parse_leds,
 )
@@ -133,7 +138,63 @@ class LedController(ControllerLink):
         fields = parse_fields(rest)
         proto = int(fields["PROTO"]) if fields.get("PROTO", "").isdigit() else 0
         n_leds = int(fields["LEDS"]) if fields.get("LEDS", "").isdigit() else 4
-        return ControllerInfo(self.port, name, version, proto, n_leds, fields.get(CAPABILITY_ANALYSER) == "1")
+        return ControllerInfo(self.port, name, version, proto, n_leds, fields.get(CAPABILITY_ANALYSER) == "1",
+                              fields.get(CAPABILITY_MULTI) == "1")
+
+    @property
+    def has_multi(self) -> bool:
+        """True when the controller said ``MULTI=1`` in its ``ID`` reply (it can light several dies, each at its
+        own drive, in one exposure)."""
+        return self.info is not None and self.info.multi
+
+    def multi(self, exposure_us: int, dies) -> TriggerResult:
+        """``MULTI``: switch every die off, light ``dies`` (``{(index, colour): permille}``, drive 1 … 1000 ‰ of
+        full) for one exposure of ``exposure_us``, then every die off; returns when it is done.
+
+        The reply is checked against the request: the dies lit (``LEDS=``), their drives (``D=``) and the
+        exposure (``US=``) must be what was asked, else :class:`ProtocolError` (a frame of other lights must
+        never be saved as this one).
+
+        Raises
+        ------
+        ControllerArgumentError
+            Bad exposure or dies (nothing is sent).
+        ControllerError
+            The controller has no ``MULTI`` (:attr:`has_multi` False; nothing is sent).
+        DeviceError
+            The device refused (e.g. ``NAK 6`` over temperature).
+        """
+        exposure_us = check_exposure_us(exposure_us)
+        dies = check_dies(dies, n_leds=self.info.n_leds if self.info else 4)
+        if not self.has_multi:
+            who = f"{self.info.name} {self.info.version}" if self.info else "unidentified"
+            raise ControllerError(f"LED controller on {self.port} ({who}) has no MULTI command (its ID reply has "
+                                  f"no {CAPABILITY_MULTI}=1): flash the current firmware/skinps_led to capture "
+                                  "multiplexed frames", port=self.port, command="MULTI")
+        t_sent = time.monotonic()
+        frame = self.command("MULTI", exposure_us, *format_dies(dies),
+                             timeout_s=self.timeout_s + exposure_us * 1e-6)
+        t_done = time.monotonic()
+        self._leds.clear()
+        fields = parse_fields(frame.args[1:])
+        try:
+            result = TriggerResult(int(fields["N"]), "multi", int(fields["US"]),
+                                   int(fields["ACT"]) if "ACT" in fields else None, parse_leds(fields["LEDS"]),
+                                   t_sent, t_done, parse_dies(fields["D"]))
+        except (KeyError, ValueError) as exc:
+            raise ProtocolError(f"LED controller on {self.port}: MULTI reply {frame} lacks a valid field "
+                                f"({exc!r})", port=self.port, command="MULTI") from exc
+        wrong = []
+        if result.leds != frozenset(dies):
+            wrong.append(f"lit dies {sorted(result.leds)} (asked {sorted(dies)})")
+        if result.drive != dies:
+            wrong.append(f"drives {format_dies(result.drive)} (asked {format_dies(dies)})")
+        if result.exposure_us != exposure_us:
+            wrong.append(f"a {result.exposure_us} µs exposure (asked {exposure_us} µs)")
+        if wrong:
+            raise ProtocolError(f"LED controller on {self.port}: MULTI reply reports {'; '.join(wrong)}",
+                                port=self.port, command="MULTI")
+        return result
 
     @property
     def has_analyser(self) -> bool:

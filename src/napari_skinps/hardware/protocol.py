@@ -13,6 +13,9 @@ check_index, check_colour, check_exposure_us   argument validators shared by hos
 ANALYSER_STATES, check_analyser_state   the motorised analyser's ``POL`` states (``PAR``/``CROSS``) and their
                              validator; ``CAPABILITY_ANALYSER`` the ``ID`` token announcing one (``POL=1``)
 format_leds, parse_leds      the ``LEDS=`` field (one hex nibble per LED) ↔ set of lit (index, colour)
+format_dies, parse_dies      ``MULTI``'s dies ``<idx>:<colour>:<permille>`` (request tokens, reply ``D=`` field) ↔
+                             {(index, colour): permille}; ``check_dies`` their validator, ``CAPABILITY_MULTI``
+                             the ``ID`` token announcing ``MULTI`` (``MULTI=1``), ``MAX_MULTI_DIES``, ``FULL_DRIVE``
 parse_fields, format_fields  ``KEY=value`` tokens ↔ dict
 
 The protocol is specified in ``docs/protocol.md``; the firmware (``firmware/skinps_led``), the driver
@@ -34,6 +37,9 @@ __all__ = [
     "ANALYSER_LETTERS",
     "ANALYSER_STATES",
     "CAPABILITY_ANALYSER",
+    "CAPABILITY_MULTI",
+    "FULL_DRIVE",
+    "MAX_MULTI_DIES",
     "COLOURS",
     "COLOUR_LETTERS",
     "DIE_WAVELENGTH_NM",
@@ -53,14 +59,17 @@ __all__ = [
     "MAX_ANALYSER_SETTLE_S",
     "check_analyser_state",
     "check_colour",
+    "check_dies",
     "check_exposure_us",
     "check_index",
     "crc8",
     "decode_frame",
     "encode_frame",
+    "format_dies",
     "format_fields",
     "format_leds",
     "next_seq",
+    "parse_dies",
     "parse_fields",
     "parse_leds",
 ]
@@ -88,7 +97,13 @@ MAX_LINE_BYTES = 128
 EVENT_SEQ = 0
 _MAX_SEQ = 255
 #: Commands a host may send.
-REQUEST_VERBS = ("ID", "LED", "ALLOFF", "EXPOSE", "TRIGGER", "STATUS", "POL")
+REQUEST_VERBS = ("ID", "LED", "ALLOFF", "EXPOSE", "TRIGGER", "MULTI", "STATUS", "POL")
+#: ``ID`` capability key of the ``MULTI`` command (several dies, each at its own drive, in one exposure).
+CAPABILITY_MULTI = "MULTI"
+#: Most dies one ``MULTI`` lights (request and reply stay within ``MAX_LINE_BYTES``).
+MAX_MULTI_DIES = 6
+#: Full drive of a die in ``MULTI``, per mille (1 … 1000).
+FULL_DRIVE = 1000
 #: Analyser states in the project's names (``acquisition.POLARISER_STATES`` minus ``"none"``) → ``POL`` argument.
 ANALYSER_STATES = {"parallel": "PAR", "crossed": "CROSS"}
 #: ``POL``/``STATUS`` tokens → analyser state; ``NONE`` in ``STATUS``: no analyser, or not turned since power-up.
@@ -297,3 +312,42 @@ def parse_fields(args: Iterable[str]) -> dict[str, str]:
 def format_fields(fields: Mapping[str, object]) -> list[str]:
     """Inverse of :func:`parse_fields`."""
     return [f"{k}={v}" for k, v in fields.items()]
+
+
+def check_dies(dies: Mapping, *, n_leds: int = N_LEDS) -> dict[tuple[int, str], int]:
+    """Validate ``MULTI``'s dies ``{(index, colour): permille}`` (1 … ``MAX_MULTI_DIES`` dies, drive 1 … 1000 ‰);
+    returns them with colour names. Raises :class:`~.errors.ControllerArgumentError`."""
+    if not isinstance(dies, Mapping) or not 1 <= len(dies) <= MAX_MULTI_DIES:
+        raise ControllerArgumentError(f"dies must map 1…{MAX_MULTI_DIES} (index, colour) pairs to a drive in "
+                                      f"1…{FULL_DRIVE} ‰; got {dies!r}")
+    out: dict[tuple[int, str], int] = {}
+    for key, permille in dies.items():
+        if not (isinstance(key, tuple) and len(key) == 2):
+            raise ControllerArgumentError(f"dies keys must be (index, colour) pairs; got {key!r}")
+        die = (check_index(key[0], n_leds=n_leds), check_colour(key[1]))
+        if (isinstance(permille, bool) or not isinstance(permille, int) or not 1 <= permille <= FULL_DRIVE):
+            raise ControllerArgumentError(f"drive of LED {die[0]} {die[1]} must be an int in 1…{FULL_DRIVE} ‰; got "
+                                          f"{permille!r}")
+        if die in out:
+            raise ControllerArgumentError(f"LED {die[0]} {die[1]} is listed twice in dies")
+        out[die] = permille
+    return out
+
+
+def format_dies(dies: Mapping[tuple[int, str], int]) -> list[str]:
+    """``{(0, "red"): 1000, (1, "green"): 750}`` → ``["0:R:1000", "1:G:750"]`` in canonical order (LED, then
+    R, G, B, W), as the firmware echoes them in ``D=`` (joined by commas)."""
+    order = list(COLOURS)
+    return [f"{i}:{COLOURS[c]}:{p}" for (i, c), p in sorted(dies.items(), key=lambda d: (d[0][0],
+                                                                                      order.index(d[0][1])))]
+
+
+def parse_dies(value: str) -> dict[tuple[int, str], int]:
+    """Inverse of ``",".join(format_dies(...))`` (the reply's ``D=`` field); :class:`FrameError` if malformed."""
+    out = {}
+    for token in value.split(",") if value else ():
+        parts = token.split(":")
+        if len(parts) != 3 or not parts[0].isdigit() or parts[1] not in COLOUR_LETTERS or not parts[2].isdigit():
+            raise FrameError(f"D field must be <idx>:<colour>:<permille> tokens joined by commas; got {value!r}")
+        out[(int(parts[0]), COLOUR_LETTERS[parts[1]])] = int(parts[2])
+    return out

@@ -17,7 +17,8 @@ __all__ = ["ControllerInfo", "ControllerStatus", "TriggerResult"]
 @dataclass(frozen=True)
 class ControllerInfo:
     """Identity of a controller: ``port``, firmware ``name`` and ``version``, ``protocol`` major, ``n_leds``;
-    ``analyser``: a motorised analyser is fitted (``POL=1`` in the ``ID`` reply)."""
+    ``analyser``: a motorised analyser is fitted (``POL=1`` in the ``ID`` reply); ``multi``: the firmware has
+    ``MULTI`` (``MULTI=1``: several dies at their own drive in one exposure)."""
 
     port: str
     name: str
@@ -25,6 +26,7 @@ class ControllerInfo:
     protocol: int
     n_leds: int
     analyser: bool = False
+    multi: bool = False
 
 
 @dataclass(frozen=True)
@@ -49,9 +51,11 @@ class ControllerStatus:
 class TriggerResult:
     """One exposure as the controller reports it.
 
-    ``count``: device trigger counter; ``colour`` whose time was used; ``exposure_us`` commanded and
-    ``actual_us`` measured trigger-pulse width, µs; ``leds`` lit during it; ``t_sent_s``/``t_done_s``:
-    host ``time.monotonic()`` when the request was sent and the reply arrived.
+    ``count``: device trigger counter; ``colour`` whose time was used (``"multi"`` for ``MULTI``);
+    ``exposure_us`` commanded and ``actual_us`` measured trigger-pulse width, µs; ``leds`` lit during it;
+    ``t_sent_s``/``t_done_s``: host ``time.monotonic()`` when the request was sent and the reply arrived;
+    ``drive``: ``MULTI`` only, the device's echo of each die's drive ``{(index, colour): permille}`` (None for
+    ``TRIGGER``).
     """
 
     count: int
@@ -61,3 +65,4 @@ class TriggerResult:
     leds: frozenset[tuple[int, str]]
     t_sent_s: float
     t_done_s: float
+    drive: dict | None = None

@@ -9,6 +9,8 @@ list_controller_ports     serial ports (``serial.tools.list_ports``) and ``"simu
 CaptureCalibration        light directions, intensities, exposures and pixel size a capture uses, and its reference
 load_capture_calibration  read them from a rig calibration ``.json`` or an earlier ``.skinps.tif`` acquisition
 SIMULATOR                 the port name of the simulated controller
+RigGeometry               where the LEDs are (ring radius and height above the skin, mm): near point LEDs for the
+                          simulated rig, recorded with its captures (``extra["near_light_leds"]``, ``<name>.leds.txt``)
 
 Without a calibration the simulated rig uses its own (exact) light directions; a real rig falls back to the
 nominal ring of the thesis rig (4 LEDs at 40° slant) and says so in the acquisition's metadata.
@@ -31,7 +33,7 @@ from .led_controller import LedController
 from .sim_server import SimulatorServer
 from .simulator import DeviceSimulator
 
-__all__ = ["SIMULATOR", "CaptureCalibration", "Rig", "list_controller_ports", "load_capture_calibration",
+__all__ = ["SIMULATOR", "CaptureCalibration", "Rig", "RigGeometry", "list_controller_ports", "load_capture_calibration",
            "open_rig", "parse_camera_spec"]
 
 #: Port name that stands for the simulated controller (``--simulate`` on the CLI).
@@ -41,6 +43,35 @@ NOMINAL_SLANT_DEG = 40.0
 #: Camera options of the simulated rig: 12 bits, full scale at 4 ms for a white surface (skin ≈ half scale
 #: with the default exposures).
 SIM_CAMERA_OPTIONS = {"bit_depth": 12, "full_scale_exposure_us": 4000}
+
+
+@dataclass(frozen=True)
+class RigGeometry:
+    """The LED ring of the rig: ``n_leds`` LEDs at ``ring_radius_mm`` from the camera axis and ``height_mm``
+    above the skin's working plane, the first at azimuth ``azimuth0_deg`` (x right, counter-clockwise), each
+    aimed at the patch centre with emission anisotropy ``mu`` (1: a Lambertian emitter such as the LZC-A0MD40
+    without optics). Intensity ``distance²``: every LED gives irradiance 1 at the centre, facing it."""
+
+    ring_radius_mm: float
+    height_mm: float
+    n_leds: int = 4
+    azimuth0_deg: float = 0.0
+    mu: float = 1.0
+
+    def __post_init__(self):
+        if not (np.isfinite(self.ring_radius_mm) and self.ring_radius_mm >= 0 and np.isfinite(self.height_mm)
+                and self.height_mm > 0 and int(self.n_leds) >= 1):
+            raise CaptureSetupError(f"rig geometry needs ring_radius_mm >= 0, height_mm > 0 and n_leds >= 1; got "
+                                    f"{self.ring_radius_mm}, {self.height_mm}, {self.n_leds}")
+
+    def leds(self) -> tuple:
+        """The LEDs (:class:`~napari_skinps.reconstruction.near_light.LED`), camera frame, mm."""
+        from ..reconstruction.near_light import led_ring
+
+        distance = float(np.hypot(self.ring_radius_mm, self.height_mm))
+        slant = float(np.degrees(np.arctan2(self.ring_radius_mm, self.height_mm)))
+        return led_ring(int(self.n_leds), distance_mm=distance, slant_deg=slant, mu=self.mu,
+                        azimuth0_deg=self.azimuth0_deg)
 
 
 @dataclass(frozen=True, eq=False)
@@ -151,7 +182,8 @@ class Rig:
 
     ``server``: the simulator serving the controller (None for hardware); ``light_dirs`` (K, 3) and
     ``pixel_size_mm`` the capture records; ``calibration`` the :class:`CaptureCalibration` used (or None);
-    ``ground_truth``: the simulated rig's surface (None for hardware).
+    ``ground_truth``: the simulated rig's surface (None for hardware); ``leds``: near LEDs
+    (:meth:`RigGeometry.leds`) the captures record, or None.
     """
 
     controller: LedController
@@ -161,6 +193,7 @@ class Rig:
     pixel_size_mm: float | None = None
     calibration: CaptureCalibration | None = None
     ground_truth: GroundTruth | None = None
+    leds: tuple | None = None
 
     @property
     def exposures_us(self) -> dict:
@@ -183,14 +216,31 @@ class Rig:
         meta = options.pop("metadata", None) or AcquisitionMetadata()
         if cal is not None:
             meta = dataclasses.replace(meta, extra={**meta.extra, "capture_calibration": cal.record()})
+        if self.leds is not None:  # where the near LEDs are, for near-light reconstruction (leds.txt rows)
+            from ..reconstruction.near_light import leds_rows
+
+            rows = leds_rows([self.leds[i] for i in plan.lights])
+            meta = dataclasses.replace(meta, extra={**meta.extra, "near_light_leds": rows})
+        motion = getattr(getattr(self.camera, "scene", None), "motion", None)
+        if motion is not None:  # the simulated skin's pose at each frame's modelled mid-exposure: the true motion
+            meta = dataclasses.replace(meta, extra={**meta.extra, "simulated_motion": _true_motion(
+                plan, motion, self.camera.timing)})
+        reset = getattr(self.camera, "reset_clock", None)  # the simulated skin's motion starts with the capture
+        if callable(reset):
+            reset()
         turn = getattr(self.camera, "set_polariser", None)  # a camera turning its own analyser (simulated rig)
         if callable(turn):
             turn("none")  # an unpolarised plan never sees a state left over from an earlier capture
         try:
-            return capture(self.controller, self.camera, plan, light_dirs=dirs,
-                           light_intensities=None if li is None else li[list(plan.lights)],
-                           pixel_size_mm=self.pixel_size_mm, ground_truth=self.ground_truth, metadata=meta,
-                           calibration="" if cal is None else cal.reference, **options)
+            result = capture(self.controller, self.camera, plan, light_dirs=dirs,
+                             light_intensities=None if li is None else li[list(plan.lights)],
+                             pixel_size_mm=self.pixel_size_mm, ground_truth=self.ground_truth, metadata=meta,
+                             calibration="" if cal is None else cal.reference, **options)
+            if self.leds is not None and result.path is not None:
+                from ..reconstruction.near_light import write_leds_txt
+
+                write_leds_txt(leds_txt_for(result.path), [self.leds[i] for i in plan.lights])
+            return result
         finally:
             if callable(turn):
                 turn("none")  # previews and later captures without polarisers
@@ -219,15 +269,37 @@ class Rig:
         self.close()
 
 
+def _true_motion(plan, motion, timing) -> dict:
+    """``extra["simulated_motion"]``: the model and the pose ``(dx_px, dy_px, rotation_deg)`` of every frame relative
+    to the capture's start (the ground truth's pose), at its modelled mid-exposure time."""
+    from ..synthetic.motion import motion_track, relative_motion
+    from .timing import modelled_frames
+
+    times = [start + exposure / 2 for start, exposure, _ in modelled_frames(plan, timing)]
+    track = relative_motion(motion_track([0.0, *times], motion), 0)[1:]
+    return {"model": dataclasses.asdict(motion), "times_s": [round(t, 6) for t in times],
+            "track_dx_dy_rot": track.round(6).tolist(), "reference": "capture start (the ground truth's pose)"}
+
+
+def leds_txt_for(path: str | os.PathLike) -> Path:
+    """``<name>.leds.txt`` beside the capture ``<name>.skinps.tif`` (``skinps reconstruct --near-light`` reads it)."""
+    path = Path(path)
+    name = path.name[: -len(".skinps.tif")] if path.name.endswith(".skinps.tif") else path.stem
+    return path.with_name(name + ".leds.txt")
+
+
 def open_rig(port: str | None, *, camera: str = "sim", calibration: str | os.PathLike | None = None,
              sim_settings=None, time_scale: float = 1.0, controller_options: dict | None = None,
-             camera_options: dict | None = None, sim_analyser: bool = False) -> Rig:
+             camera_options: dict | None = None, sim_analyser: bool = False,
+             sim_geometry: RigGeometry | None = None) -> Rig:
     """Open the controller on ``port`` (:data:`SIMULATOR` for the simulated one, None to auto-detect) and the
     camera ``camera`` (:func:`parse_camera_spec`); ``calibration`` (:func:`load_capture_calibration`) gives
     light directions, intensities, exposures and pixel size. ``sim_settings`` (``SkinSampleSettings``) and
     ``time_scale`` (1: exposures take real time) configure the simulated rig; ``sim_analyser`` gives its
     controller a motorised analyser (``POL``; default False: the firmware's default build without one, where
-    the simulated camera turns its own analyser when the operator is asked to)."""
+    the simulated camera turns its own analyser when the operator is asked to). ``sim_geometry``: the simulated
+    rig's LEDs are near point LEDs at these positions (the camera renders them with 1/r² falloff; captures record
+    them); without it they are far lights on the settings' ring."""
     backend, options = parse_camera_spec(camera)
     simulate = port == SIMULATOR
     if backend == "simulated" and not simulate:
@@ -243,6 +315,8 @@ def open_rig(port: str | None, *, camera: str = "sim", calibration: str | os.Pat
                                     f"controller has {ctl.info.n_leds} LEDs; calibrate the lights of this rig")
         if backend == "simulated":
             options = {**SIM_CAMERA_OPTIONS, "settings": sim_settings, "device": server, **(camera_options or {})}
+            if sim_geometry is not None:
+                options["leds"] = sim_geometry.leds()
             if cal is not None and cal.light_dirs is not None:
                 options["light_dirs"] = cal.light_dirs  # the scene follows the calibration too
         else:
@@ -258,7 +332,8 @@ def open_rig(port: str | None, *, camera: str = "sim", calibration: str | os.Pat
 
             dirs = light_ring(ctl.info.n_leds, NOMINAL_SLANT_DEG)
         px = cal.pixel_size_mm if cal is not None and cal.pixel_size_mm else getattr(cam, "pixel_size_mm", None)
-        return Rig(ctl, cam, server, np.asarray(dirs, float), px, cal, truth)
+        leds = getattr(getattr(cam, "scene", None), "leds", None)
+        return Rig(ctl, cam, server, np.asarray(dirs, float), px, cal, truth, leds)
     except BaseException:
         for closer in ((cam.close if cam is not None else None), (ctl.close if ctl is not None else None),
                        (server.close if server is not None else None)):

@@ -21,7 +21,8 @@ Sequence (thesis §4.5.1: 4 LEDs × red, green, blue, about 0.6 s on the thesis 
                                 grab the frame, check saturation and darkness, record timestamps and timing
     ALLOFF; save
 
-A camera that is not triggered by the controller (a UVC webcam) gets ``LED <led> <colour> ON``, ``settle_us``,
+A multiplexed plan (``CapturePlan(multiplexed=True)``) runs :mod:`.sequence_multiplexed` instead: one ``MULTI`` per
+RGB frame with three LEDs lit at once. A camera that is not triggered by the controller (a UVC webcam) gets ``LED <led> <colour> ON``, ``settle_us``,
 a grab with the colour's exposure, ``LED … OFF`` instead. After a reconnection during ``TRIGGER`` the device
 may have exposed twice (its retry cache is lost, see ``docs/protocol.md``): the queued frames are discarded, the
 exposures and dies are sent again and the frame is retaken.
@@ -34,6 +35,7 @@ fails the capture rather than risk frames of the wrong LED.
 
 from __future__ import annotations
 
+import dataclasses
 import datetime as _dt
 import os
 import threading
@@ -45,7 +47,7 @@ import numpy as np
 
 from .. import __version__
 from ..acquisition import Acquisition, AcquisitionMetadata, GroundTruth
-from ..errors import InputNotFoundError, OutputExistsError
+from .capture_paths import INCOMPLETE_TAG, SUFFIX, check_capture_output, incomplete_path_for, output_path_for  # noqa: F401
 from .capture_records import (
     CaptureAborted,
     CaptureError,
@@ -57,12 +59,11 @@ from .capture_records import (
     trigger_problem,
 )
 from .errors import ControllerError
+from .timing import modelled_total_s
 
 __all__ = ["ANALYSER_MODES", "DEFAULT_ANALYSER_MODE", "analyser_control", "capture", "capture_info", "check_capture_output", "grab_preview", "incomplete_path_for",
            "output_path_for", "read_capture"]
 
-SUFFIX = ".skinps.tif"  # io.native.SUFFIX, repeated so that importing the hardware package does not import tifffile
-INCOMPLETE_TAG = ".incomplete"
 Progress = Callable[[str, float], None]
 #: How a polarised capture turns the analyser (``capture(analyser=…)``, ``skinps capture --analyser``), and how
 #: each records it in ``metadata.extra["capture"]["analyser"]``: "auto" motor if the controller has one, else
@@ -92,39 +93,6 @@ def analyser_control(controller, mode: str = DEFAULT_ANALYSER_MODE,
     if mode == "motor" or (mode == "auto" and fitted):
         return controller.set_analyser, "motor"
     return set_polariser, "operator"
-
-
-def _stem(path: Path) -> Path:
-    name = path.name[: -len(SUFFIX)] if path.name.endswith(SUFFIX) else path.name
-    return path.with_name(name)
-
-
-def output_path_for(path: str | os.PathLike) -> Path:
-    """``path`` with ``.skinps.tif`` appended when it has another ending (as ``io.native.write_acquisition`` does)."""
-    path = Path(path)
-    return path if path.name.endswith(SUFFIX) else path.with_name(path.name + SUFFIX)
-
-
-def check_capture_output(output: str | os.PathLike) -> Path:
-    """The output path of a capture (:func:`output_path_for`), checked before the first frame: it must not exist
-    (``FileExistsError``: captures are never overwritten) and its folder must (``FileNotFoundError``)."""
-    out = output_path_for(output)
-    if out.exists():
-        raise OutputExistsError(f"{out} exists; refusing to overwrite a capture (choose another -o name)")
-    if not out.parent.is_dir():
-        raise InputNotFoundError(f"folder {out.parent} does not exist (for output {out.name})")
-    return out
-
-
-def incomplete_path_for(output: str | os.PathLike) -> Path:
-    """``<name>.incomplete.skinps.tif`` beside ``output`` (``-2``, ``-3``, … if taken): never an existing file."""
-    stem = _stem(output_path_for(output))
-    n = 1
-    while True:
-        path = stem.with_name(f"{stem.name}{INCOMPLETE_TAG}{'' if n == 1 else f'-{n}'}{SUFFIX}")
-        if not path.exists():
-            return path
-        n += 1
 
 
 def capture_info(acq: Acquisition) -> dict | None:
@@ -265,17 +233,24 @@ class _Sequence:
         return frame, None, 0, t_grab
 
     def take(self, index: int, state: str, light: int, colour: str) -> None:
-        plan = self.plan
-        k = plan.polariser_states.index(state) * len(plan.lights) + plan.lights.index(light)
-        c = plan.colours.index(colour)
         t_start, t0 = time.monotonic(), time.perf_counter()
         expose = self.expose_triggered if self.triggered else self.expose_free
         frame, result, discarded, t_cam = expose(light, colour)
-        image = np.asarray(frame.image)
-        if image.shape != self.images.shape[1:3]:
+        self.store(index, state, light, colour, frame, result, discarded, t_cam, t_start, t0,
+                   self.plan.exposures_us[colour])
+
+    def put(self, k: int, colour: str, image: np.ndarray) -> None:
+        self.images[k, ..., self.plan.colours.index(colour)] = image
+
+    def store(self, index, state, light, colour, frame, result, discarded, t_cam, t_start, t0, exposure_us) -> None:
+        """Check one frame taken (shape, saturation, darkness), keep its image and its :class:`CaptureFrame`."""
+        plan = self.plan
+        k = plan.polariser_states.index(state) * len(plan.lights) + plan.lights.index(light)
+        image, shape = np.asarray(frame.image), self.images.shape[1:3 if colour in plan.colours else 4]
+        if image.shape != shape:
             raise CaptureError(f"frame of LED {light} {colour} is {image.shape}, expected "
-                               f"{self.images.shape[1:3]} (camera {self.cam.info.model})")
-        self.images[k, ..., c] = image
+                               f"{shape} (camera {self.cam.info.model})")
+        self.put(k, colour, image)
         n = image.size
         saturated = np.count_nonzero(image >= np.ceil(plan.saturation_fraction * self.level)) / n
         dark = np.count_nonzero(image <= np.floor(plan.dark_fraction * self.level)) / n
@@ -287,11 +262,11 @@ class _Sequence:
             self.warnings.append(f"LED {light} {colour}{'' if state == 'none' else f' ({state})'}: "
                                  f"{100 * frac:.1f} % of the pixels {flag}; {hint} the {colour} exposure")
         exposure_s = (result.actual_us if result is not None and result.actual_us is not None
-                      else plan.exposures_us[colour]) * 1e-6
+                      else exposure_us) * 1e-6
         render_s = float(frame.meta.get("render_s", 0.0))
         frame_s = time.perf_counter() - t0
         self.frames.append(CaptureFrame(
-            index, k, light, colour, state, plan.exposures_us[colour], None if result is None else result.count,
+            index, k, light, colour, state, exposure_us, None if result is None else result.count,
             t_start, time.monotonic(), frame_s, exposure_s, t_cam, render_s, frame_s - exposure_s - render_s,
             float(saturated), float(dark), flags, discarded))
 
@@ -306,7 +281,7 @@ class _Sequence:
                 self.report(f"polariser: {state}", index / plan.n_frames)
                 set_polariser(state)
             self.report(f"LED {light} {colour}{'' if state == 'none' else f' {state}'}: "
-                        f"{plan.exposures_us[colour]} µs", index / plan.n_frames)
+                        f"{plan.exposures_us.get(colour, plan.frame_exposure_us)} µs", index / plan.n_frames)
             self.check_abort()
             self.take(index, state, light, colour)
         self.ctl.all_off()
@@ -337,7 +312,8 @@ def _assemble(seq: _Sequence, *, light_dirs, light_intensities, pixel_size_mm, m
         "finished_utc": _utc_now(), "total_s": round(total_s, 6),
         "mean_overhead_s": round(float(np.mean(overheads)), 7), "max_overhead_s": round(float(np.max(overheads)), 7),
         "exposures_us": dict(plan.exposures_us), "plan": plan.to_dict(), "warnings": list(seq.warnings),
-        "frames": frames, "analyser": seq.analyser, "software": f"napari-skinps {__version__}", **devices}
+        "frames": frames, "analyser": seq.analyser, "software": f"napari-skinps {__version__}",
+        "modelled_total_s": round(modelled_total_s(plan), 6), **devices}
     base = metadata or AcquisitionMetadata()
     notes = base.notes if complete else (f"INCOMPLETE capture: {len(frames)} of {plan.n_frames} frames "
                                          f"({reason}). " + base.notes).strip()
@@ -451,7 +427,14 @@ def capture(controller, camera, plan: CapturePlan | None = None, *, output: str 
     elif analyser not in ANALYSER_MODES:
         raise CaptureSetupError(f"analyser must be one of {', '.join(ANALYSER_MODES)}; got {analyser!r}")
     out = None if output is None else check_capture_output(output)
-    seq = _Sequence(controller, camera, plan, abort, progress, how)
+    if plan.multiplexed:  # one MULTI per frame; the dies of every frame go into the metadata
+        from .sequence_multiplexed import MultiplexedSequence, multiplex_record
+
+        seq = MultiplexedSequence(controller, camera, plan, abort, progress, how)
+        base = metadata or AcquisitionMetadata()
+        metadata = dataclasses.replace(base, extra={**base.extra, "multiplex": multiplex_record(plan, camera)})
+    else:
+        seq = _Sequence(controller, camera, plan, abort, progress, how)
     started, t0 = _utc_now(), time.perf_counter()
     kwargs = {"light_dirs": dirs, "light_intensities": light_intensities, "pixel_size_mm": pixel_size_mm,
               "metadata": metadata, "calibration": calibration, "ground_truth": ground_truth, "started": started}

@@ -3,9 +3,9 @@
 Public objects
 --------------
 DeviceSimulator   state machine of the firmware (``firmware/skinps_led``): lines in, reply lines out; it records
-                  every command and every trigger with the dies that were lit, the exposure used and, with a
-                  motorised analyser (``analyser=True``), the analyser state
-TriggerRecord     one camera trigger (count, colour, exposure, lit dies, start/end time)
+                  every command and every trigger with the dies that were lit (and their drive, for ``MULTI``),
+                  the exposure used and, with a motorised analyser (``analyser=True``), the analyser state
+TriggerRecord     one camera trigger (count, colour, exposure, lit dies and their drive, start/end time)
 LogEntry          one request line and the lines sent in answer
 
 :class:`~napari_skinps.hardware.sim_server.SimulatorServer` serves a simulator over a TCP socket
@@ -27,6 +27,9 @@ from .protocol import (
     ANALYSER_LETTERS,
     ANALYSER_STATES,
     CAPABILITY_ANALYSER,
+    CAPABILITY_MULTI,
+    FULL_DRIVE,
+    MAX_MULTI_DIES,
     COLOUR_LETTERS,
     COLOURS,
     EVENT_SEQ,
@@ -40,6 +43,7 @@ from .protocol import (
     check_exposure_us,
     decode_frame,
     encode_frame,
+    format_dies,
     format_leds,
 )
 
@@ -68,6 +72,9 @@ class TriggerRecord:
     polariser : str
         Analyser state during the exposure: ``"parallel"``, ``"crossed"``, or ``"none"`` (no analyser, or not
         turned since power-up).
+    drive : tuple of ((int, str), int)
+        ``MULTI`` only: each lit die and its drive in ‰ of full (the light it gives in this exposure relative to
+        full drive); empty for ``TRIGGER`` (every lit die at full drive). ``colour`` is then ``"multi"``.
     """
 
     count: int
@@ -77,6 +84,11 @@ class TriggerRecord:
     t_start_s: float
     t_end_s: float
     polariser: str = "none"
+    drive: tuple = ()
+
+    def drive_of(self, die: tuple[int, str]) -> float:
+        """Relative drive (0 … 1) of a lit ``(index, colour)`` die in this exposure."""
+        return dict(self.drive).get(die, FULL_DRIVE) / FULL_DRIVE if die in self.leds else 0.0
 
     @property
     def index(self) -> int | None:
@@ -159,7 +171,8 @@ class DeviceSimulator:
         self.resets = 0
         self._lock = threading.RLock()
         self._handlers = {"ID": self._cmd_id, "LED": self._cmd_led, "ALLOFF": self._cmd_alloff,
-                          "EXPOSE": self._cmd_expose, "TRIGGER": self._cmd_trigger, "STATUS": self._cmd_status,
+                          "EXPOSE": self._cmd_expose, "TRIGGER": self._cmd_trigger, "MULTI": self._cmd_multi,
+                          "STATUS": self._cmd_status,
                           "POL": self._cmd_pol}
         self._power_up()
 
@@ -263,7 +276,8 @@ class DeviceSimulator:
     def _cmd_id(self, frame: Frame) -> list[str]:
         self._nargs(frame, 0)
         pol = [f"{CAPABILITY_ANALYSER}=1"] if self.analyser else []  # absent: older firmware, no analyser
-        return [self.name, self.version, f"PROTO={PROTOCOL_VERSION}", f"LEDS={self.n_leds}", *pol]
+        return [self.name, self.version, f"PROTO={PROTOCOL_VERSION}", f"LEDS={self.n_leds}",
+                f"{CAPABILITY_MULTI}=1", *pol]
 
     def _cmd_led(self, frame: Frame) -> list[str]:
         self._nargs(frame, 3)
@@ -310,20 +324,60 @@ class DeviceSimulator:
                            if not colours else "dies of several colours lit; send TRIGGER <colour>")
             colour = colours.pop()
         exposure_us = self.exposures_us[colour]
+        lit, actual_us = self._expose(colour, exposure_us)
+        if pulse:
+            self.leds.clear()
+        return [f"N={self.trigger_count}", f"C={COLOURS[colour]}", f"US={exposure_us}", f"LEDS={lit}",
+                f"ACT={actual_us}"]
+
+    def _expose(self, colour: str, exposure_us: int, drive: tuple = ()) -> tuple[str, int]:
+        """One exposure with the dies lit now: count it, tell ``on_trigger``, wait; (``LEDS=`` value, ACT µs)."""
         self.trigger_count += 1
         t0 = time.monotonic()
         record = TriggerRecord(self.trigger_count, colour, exposure_us, frozenset(self.leds), t0,
-                               t0 + exposure_us * 1e-6 * self.time_scale, self.analyser_state)
+                               t0 + exposure_us * 1e-6 * self.time_scale, self.analyser_state, drive)
         if self.on_trigger is not None:
             self.on_trigger(record)
         self._wait_us(exposure_us, since=t0)
         t1 = time.monotonic()
         self.triggers.append(dataclasses.replace(record, t_end_s=t1))
-        lit = format_leds(self.leds, n_leds=self.n_leds)
-        if pulse:
-            self.leds.clear()
-        return [f"N={self.trigger_count}", f"C={COLOURS[colour]}", f"US={exposure_us}", f"LEDS={lit}",
-                f"ACT={round((t1 - t0) * 1e6)}"]
+        return format_leds(self.leds, n_leds=self.n_leds), round((t1 - t0) * 1e6)
+
+    def _die(self, token: str) -> tuple[tuple[int, str], int]:
+        parts = token.split(":")
+        if len(parts) != 3 or len(parts[0]) != 1 or len(parts[1]) != 1 or not parts[2].isdigit() \
+                or len(parts[2]) > 4:
+            raise _Nak(ErrorCode.BAD_ARGUMENT, f"die {token[:12]} not <idx>:<colour>:<permille>")
+        die = (self._index(parts[0]), self._colour(parts[1]))
+        if not 1 <= int(parts[2]) <= FULL_DRIVE:
+            raise _Nak(ErrorCode.BAD_ARGUMENT, f"permille {parts[2]} not in 1..{FULL_DRIVE}")
+        return die, int(parts[2])
+
+    def _cmd_multi(self, frame: Frame) -> list[str]:
+        """``MULTI <µs> <idx>:<colour>:<permille> …``: every die off, the listed dies lit at their drive for one
+        exposure of ``<µs>``, then every die off (``docs/protocol.md``)."""
+        if not 2 <= len(frame.args) <= 1 + MAX_MULTI_DIES:
+            raise _Nak(ErrorCode.BAD_ARGUMENT, f"MULTI takes <us> and 1..{MAX_MULTI_DIES} dies "
+                       f"<idx>:<colour>:<permille>, got {len(frame.args)} arguments")
+        token = frame.args[0]
+        try:
+            exposure_us = check_exposure_us(int(token) if token.isdigit() else token)
+        except ValueError:
+            raise _Nak(ErrorCode.BAD_ARGUMENT, f"microseconds {token[:10]} not an integer in range") from None
+        dies: dict[tuple[int, str], int] = {}
+        for token in frame.args[1:]:
+            die, permille = self._die(token)
+            if die in dies:
+                raise _Nak(ErrorCode.BAD_ARGUMENT, f"die {token[:12]} listed twice")
+            dies[die] = permille
+        self._refuse_if_hot()
+        self.leds = set(dies)
+        self._wait_us(self.settle_us)
+        echo = format_dies(dies)
+        lit, actual_us = self._expose("multi", exposure_us, tuple((d, dies[d]) for d in sorted(dies)))
+        self.leds.clear()
+        return [f"N={self.trigger_count}", f"US={exposure_us}", f"LEDS={lit}", f"ACT={actual_us}",
+                f"D={','.join(echo)}"]
 
     def _cmd_status(self, frame: Frame) -> list[str]:
         self._nargs(frame, 0)

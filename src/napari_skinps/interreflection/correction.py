@@ -52,6 +52,7 @@ from .gradient_spread import (GradientSpreadParams, InterreflectionError, _curl,
 from .albedo_extrapolation import AlbedoExtrapolationParams, acted_mask, albedo_extrapolation
 from .auto import AutoParams, auto_correction
 from .diffusion_deconvolution import DiffusionDeconvolutionParams, diffusion_deconvolution
+from .nayar import NayarParams, nayar1991
 from .segmentation_method import SegmentationParams, grow_wrinkle_mask, segmentation_correction
 from ..reconstruction.gradients import normals_to_gradients
 from ..reconstruction.integration import INTEGRATORS, integrate
@@ -185,11 +186,12 @@ def _gradient_spread(g: dict, *, valid, pixel_size_mm, integrator, labels, param
 #: as their base; the others estimate the channels' bias from the three channels (they need the PS albedo).
 CORRECTION_METHODS = {"auto": auto_correction, "segmentation": segmentation_correction,
                       "gradient_spread": _gradient_spread, "albedo_extrapolation": albedo_extrapolation,
-                      "diffusion_deconvolution": diffusion_deconvolution}
+                      "diffusion_deconvolution": diffusion_deconvolution, "nayar1991": nayar1991}
 _PARAMS = {"auto": AutoParams, "segmentation": SegmentationParams, "gradient_spread": GradientSpreadParams,
-           "albedo_extrapolation": AlbedoExtrapolationParams, "diffusion_deconvolution": DiffusionDeconvolutionParams}
+           "albedo_extrapolation": AlbedoExtrapolationParams, "diffusion_deconvolution": DiffusionDeconvolutionParams,
+           "nayar1991": NayarParams}
 #: Methods that need the channels' PS albedo maps (``albedo=``).
-NEEDS_ALBEDO = ("albedo_extrapolation", "diffusion_deconvolution")
+NEEDS_ALBEDO = ("albedo_extrapolation", "diffusion_deconvolution", "nayar1991")
 
 
 # ----------------------------------------------------------------------------------- dispatcher

@@ -141,11 +141,23 @@ def write_figures(rec, folder: str | Path) -> list[str]:
     list of str
         File names written, relative to ``folder``.
     """
+    from concurrent.futures import ThreadPoolExecutor
+
+    # one thread composes and encodes each PNG (OpenCV releases the GIL) while the next figure's panels are drawn
+    with ThreadPoolExecutor(max_workers=1) as pool:
+        jobs = []
+        written = _draw(rec, Path(folder), lambda *fig: jobs.append(pool.submit(_write, *fig)))
+    for job in jobs:
+        job.result()  # an encoding or writing error is raised here
+    return written
+
+
+def _draw(rec, folder: Path, write) -> list[str]:
+    """The panels of :func:`write_figures`; ``write(path, header, shape, panels)`` writes one figure."""
     import cv2
 
     from ..reconstruction.pipeline import RELIEF_SIGMA_MM as sigma_mm  # the form removal of the reported relief
 
-    folder = Path(folder)
     chans = list(rec.results)
     shape = rec.acquisition.shape
     ps = rec.pixel_size_mm
@@ -164,17 +176,17 @@ def write_figures(rec, folder: str | Path) -> list[str]:
         rgb = albedo_to_rgb({c: albedos[c] for c in ("red", "green", "blue")},
                             np.any([masks[c] for c in ("red", "green", "blue")], axis=0))
         panels.append(("RGB", (rgb * 255 + 0.5).astype(np.uint8), None))
-    _write(folder / "albedo.png", "Albedo", shape, panels)
+    write(folder / "albedo.png", "Albedo", shape, panels)
     written.append("albedo.png")
 
     panels = [(c, (np.clip((_resample(rec[c].normals, shape) + 1) / 2, 0, 1) * 255 + 0.5).astype(np.uint8), None)
               for c in chans]
-    _write(folder / "normals.png", "Normals (x right, y up, z to camera) as RGB = (n + 1) / 2", shape, panels)
+    write(folder / "normals.png", "Normals (x right, y up, z to camera) as RGB = (n + 1) / 2", shape, panels)
     written.append("normals.png")
 
     heights = {c: _resample(rec[c].height, shape) for c in chans}
     lo, hi = _range(heights.values())
-    _write(folder / "height.png", f"Height ({unit})", shape,
+    write(folder / "height.png", f"Height ({unit})", shape,
            [(c, _colour(heights[c], lo, hi, "viridis"), ("viridis", lo, hi, unit)) for c in chans])
     written.append("height.png")
 
@@ -186,7 +198,7 @@ def write_figures(rec, folder: str | Path) -> list[str]:
     runit = "µm" if ps else "px"
     title = (f"Relief: height - Gaussian-smoothed form (σ = {sigma_mm:g} mm), µm" if ps
              else "Relief: height - Gaussian-smoothed form (σ = 30 px), px")
-    _write(folder / "relief.png", title, shape,
+    write(folder / "relief.png", title, shape,
            [(c, _colour(reliefs[c], lo, hi, "gray"), ("gray", lo, hi, runit)) for c in chans])
     written.append("relief.png")
 
@@ -198,6 +210,6 @@ def write_figures(rec, folder: str | Path) -> list[str]:
             hi = max(1.0, float(np.nanpercentile(err, 99)))
             panels.append((f"{c}: mean {np.nanmean(err):.2f}°", _colour(_resample(err, shape), 0.0, hi, "magma"),
                            ("magma", 0.0, hi, "°")))
-        _write(folder / "error.png", "Angular error vs ground truth (degrees)", shape, panels)
+        write(folder / "error.png", "Angular error vs ground truth (degrees)", shape, panels)
         written.append("error.png")
     return written

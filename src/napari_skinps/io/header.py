@@ -80,6 +80,16 @@ def _polariser(v):
         "a string or a list of strings"
 
 
+def _multiplex(v):
+    """``metadata.extra.multiplex`` of a multiplexed capture (absent elsewhere): per frame its lit dies."""
+    die = lambda d: (isinstance(d, list) and len(d) == 3 and isinstance(d[0], int) and isinstance(d[1], str)  # noqa: E731
+                     and _is_number(d[2]))
+    if v is None or isinstance(v, dict) and isinstance(v.get("frames"), list) and v["frames"] and all(
+            isinstance(f, list) and f and all(die(d) for d in f) for f in v["frames"]):
+        return None
+    return "an object whose extra.multiplex.frames lists, per frame, [LED, colour, drive] triples"
+
+
 # field → (required, nullable, type check returning why it is wrong or None)
 _SCHEMA = {
     "format": (True, False, lambda v: None if v == FORMAT_NAME else f"{FORMAT_NAME!r}"),
@@ -92,7 +102,10 @@ _SCHEMA = {
     "pixel_size_mm": (False, True, lambda v: None if _is_number(v) else "a number (mm)"),
     "polariser": (False, True, _polariser),
     "saturation_level": (False, True, lambda v: None if _is_number(v) else "a number"),
-    "metadata": (False, True, lambda v: None if isinstance(v, dict) else "an object"),
+    "metadata": (False, True, lambda v: ("an object" if not isinstance(v, dict) else
+                                         "an object whose extra is an object" if not isinstance(
+                                             v.get("extra") or {}, dict) else
+                                         _multiplex((v.get("extra") or {}).get("multiplex")))),
     "series": (False, False, _series),
 }
 

@@ -29,17 +29,31 @@ doi:10.1007/s10851-017-0773-x (methods, boundary conditions and benchmarks compa
 
 from __future__ import annotations
 
+import importlib
 import math
 import numbers
 import warnings
 from functools import lru_cache
 
 import numpy as np
-from scipy import fft, ndimage, sparse
-from scipy.sparse import csgraph
-from scipy.sparse import linalg as splinalg
 
 from ..errors import SkinpsError
+
+
+class _OnFirstUse:
+    """A module imported when first used: scipy.sparse and scipy.ndimage serve only the masked lsq integrator
+    (~0.1-0.2 s of imports), and scipy.fft (~0.3-0.5 s) is imported by ``skinps reconstruct`` while it decodes
+    the images, not when the parser reads the integrators' names (issue 14)."""
+
+    def __init__(self, name: str):
+        self._name = name
+
+    def __getattr__(self, attr):
+        return getattr(importlib.import_module(self._name), attr)
+
+
+fft, ndimage, sparse, csgraph, splinalg = (_OnFirstUse(f"scipy.{m}") for m in ("fft", "ndimage", "sparse",
+                                                                               "sparse.csgraph", "sparse.linalg"))
 
 __all__ = ["INTEGRATORS", "IntegrationError", "frankot_chellappa", "integrate", "masked_lsq", "poisson_dct"]
 

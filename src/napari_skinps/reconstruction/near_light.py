@@ -12,6 +12,8 @@ near_light_ps       the solver (:mod:`.near_light_solver`): per-pixel-light PS a
 NearLightResult     its result (normal map, height, iterations, last height change).
 near_light_channel  one channel of ``reconstruct`` with near lights; check_near_light (pixel size, LED count).
 leds_rows           ``[x, y, z, dx, dy, dz, mu]`` per LED.
+leds_to_json        LEDs → the versioned JSON section (calibration file, acquisition metadata); leds_from_json back.
+leds_from_acquisition  the LEDs of an acquisition's applied calibration (``skinps calibrate leds``), or None.
 NearLightError      invalid LED input (a ``ValueError``).
 
 Model (Quéau, Durix, Wu, Cremers, Lauze & Durou 2018 [1]_, eqs. 2.4-2.8): the LED at ``S`` with principal
@@ -42,7 +44,8 @@ import numpy as np
 from ..errors import InputNotFoundError, SkinpsError
 from .photometric_stereo import PhotometricStereoError
 
-__all__ = ["LED", "NearLightError", "NearLightResult", "check_near_light", "led_ring", "leds_rows", "light_fields",
+__all__ = ["LED", "LEDS_EXTRA_KEY", "LEDS_FORMAT_VERSION", "NearLightError", "NearLightResult", "check_near_light",
+           "led_ring", "leds_from_acquisition", "leds_from_json", "leds_rows", "leds_to_json", "light_fields",
            "near_light_channel", "near_light_ps", "read_leds_txt", "surface_points", "write_leds_txt"]
 
 _RGB = {"red": 0, "green": 1, "blue": 2}
@@ -211,6 +214,47 @@ def _fields(leds, x, y, z, channel):
 def leds_rows(leds) -> list[list[float]]:
     """``[x, y, z, dx, dy, dz, mu]`` per LED (the report's and ``leds.txt``'s columns)."""
     return [[*led.position_mm, *led.direction, led.mu] for led in leds]
+
+
+#: Version of the LED section (calibration file ``"leds"``, acquisition ``metadata.extra[LEDS_EXTRA_KEY]``).
+LEDS_FORMAT_VERSION = 1
+#: Where :func:`~napari_skinps.calibration.file.apply_calibration` puts the calibration's LEDs in an acquisition.
+LEDS_EXTRA_KEY = "calibration_leds"
+_LED_COLUMNS = ("x_mm", "y_mm", "z_mm", "dx", "dy", "dz", "mu", "intensity_red", "intensity_green", "intensity_blue")
+
+
+def leds_to_json(leds) -> dict:
+    """The versioned LED section: ``{"version": 1, "columns": [...], "rows": [[x, y, z, dx, dy, dz, mu, Φr, Φg, Φb]]}``."""
+    return {"version": LEDS_FORMAT_VERSION, "columns": list(_LED_COLUMNS),
+            "rows": [[*row, *led.intensity] for led, row in zip(leds, leds_rows(leds))]}
+
+
+def leds_from_json(section: dict, what: str = "LED section") -> tuple[LED, ...]:
+    """LEDs of a :func:`leds_to_json` section; NearLightError naming ``what`` for a newer version or a bad row."""
+    version = section.get("version")
+    if not isinstance(version, int) or not 1 <= version <= LEDS_FORMAT_VERSION:
+        raise NearLightError(f"{what}: LED section version {version!r} is not supported (this napari-skinps reads "
+                             f"1..{LEDS_FORMAT_VERSION}); update napari-skinps")
+    rows = section.get("rows") or []
+    if not rows or any(len(r) != len(_LED_COLUMNS) for r in rows):
+        raise NearLightError(f"{what}: LED rows must each have {len(_LED_COLUMNS)} values {_LED_COLUMNS}")
+    return tuple(LED(tuple(r[:3]), tuple(r[3:6]), r[6], tuple(r[7:10])) for r in rows)
+
+
+def leds_from_acquisition(acq) -> tuple[LED, ...] | None:
+    """The LEDs of ``acq``'s applied calibration (``metadata.extra[LEDS_EXTRA_KEY]``), or None when it has none.
+
+    ``reconstruct`` calls it after applying the calibration the acquisition names, so an acquisition whose
+    calibration has LED positions is reconstructed with near lights; a dock can call it to preset its option.
+    """
+    extra = acq.metadata.extra
+    if not extra.get(LEDS_EXTRA_KEY) and acq.metadata.calibration and "calibration_applied" not in extra:
+        from ..calibration.file import read_calibration  # attached, not applied yet: the file's LEDs
+
+        path = Path(acq.metadata.calibration)
+        return read_calibration(path).leds if path.is_file() else None
+    section = extra.get(LEDS_EXTRA_KEY)
+    return None if not section else leds_from_json(section, "the acquisition's calibration LEDs")
 
 
 def check_near_light(acq, leds) -> None:

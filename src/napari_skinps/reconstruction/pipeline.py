@@ -92,6 +92,9 @@ class ReconstructionSettings:
         :class:`~napari_skinps.reconstruction.near_light.LED` per image (e.g. from
         :func:`~napari_skinps.reconstruction.near_light.read_leds_txt`): near-light PS
         (:func:`~napari_skinps.reconstruction.near_light.near_light_ps`); the acquisition needs a pixel size.
+    align : bool
+        Register every frame to the first before PS (subject motion: shift + rotation,
+        :func:`~napari_skinps.reconstruction.alignment.align_acquisition`); the motion goes to ``parameters``.
 
     Raises
     ------
@@ -108,6 +111,7 @@ class ReconstructionSettings:
     dark_fraction: float = DEFAULT_DARK_FRACTION
     polarised_images: str = "crossed"
     near_light: tuple | None = None
+    align: bool = False
 
     def __post_init__(self):
         from ..polarisation.paths import POLARISED_IMAGES, PolarisationError
@@ -246,7 +250,16 @@ def reconstruct(acq: Acquisition, settings: ReconstructionSettings | None = None
 
     from ..polarisation.paths import is_polarised, polarised_images
 
-    acq = ensure_calibrated(acq)  # the calibration the acquisition names, applied once (no-op without one)
+    from .multiplex import demultiplexed
+
+    acq, alignment = ensure_calibrated(acq), None  # the calibration the acquisition names, applied once
+    if settings.align:  # before demultiplexing: the camera frames are what moved
+        from .alignment import align_acquisition
+
+        if progress is not None:
+            progress("aligning the frames", 0.0)
+        acq, alignment = align_acquisition(acq)
+    acq = demultiplexed(acq)  # multiplexed frames → per-light images
     source_acq, pol = acq, is_polarised(acq)
     acq = polarised_images(acq, settings.polarised_images)  # parallel + crossed capture: the chosen images
     names = acq.resolve_channels(settings.channels)
@@ -257,6 +270,10 @@ def reconstruct(acq: Acquisition, settings: ReconstructionSettings | None = None
     results: dict[str, ChannelResult] = {}
     t_all = time.perf_counter()
     n_steps = 2 * len(names)
+    if settings.near_light is None:  # LEDs in the applied calibration (skinps calibrate leds): near light with them
+        from .near_light import leds_from_acquisition
+
+        settings = dataclasses.replace(settings, near_light=leds_from_acquisition(source_acq))
     if settings.near_light is not None:
         from .near_light import check_near_light, near_light_channel
 
@@ -288,7 +305,8 @@ def reconstruct(acq: Acquisition, settings: ReconstructionSettings | None = None
     params = {"channels": list(names), "integrator": settings.integrator,
               "integrators_used": {ch: r.integrator for ch, r in results.items()}, "ps_method": method,
               "dark_fraction": settings.dark_fraction, "height_unit": unit,
-              "polarised_images": settings.polarised_images if pol else None}
+              "polarised_images": settings.polarised_images if pol else None,
+              "alignment": None if alignment is None else alignment.report()}
     if settings.near_light is not None:
         from .near_light import leds_rows
 

@@ -207,11 +207,14 @@ def autocorrelation(height_mm, *, pixel_size_mm: float, mask=None, reference: st
         ly, lx = min(ly, max(lag, 1)), min(lx, max(lag, 1))
     shape = (fft.next_fast_len(h + ly, real=True), fft.next_fast_len(w + lx, real=True))
     zf = fft.rfft2(np.where(valid, z, 0.0), shape)
-    wf = fft.rfft2(valid.astype(np.float64), shape)
     # circular correlation of length N ≥ n + L: lags -L..L are free of wrap-around
     iy, ix = np.arange(-ly, ly + 1) % shape[0], np.arange(-lx, lx + 1) % shape[1]
     num = fft.irfft2(zf * zf.conj(), shape)[np.ix_(iy, ix)]
-    den = fft.irfft2(wf * wf.conj(), shape)[np.ix_(iy, ix)]
+    if valid.all():  # every pixel valid: the overlap at lag (ty, tx) is (H - |ty|)(W - |tx|) pixels, exactly
+        den = np.outer(h - np.abs(np.arange(-ly, ly + 1)), w - np.abs(np.arange(-lx, lx + 1))).astype(np.float64)
+    else:
+        wf = fft.rfft2(valid.astype(np.float64), shape)
+        den = fft.irfft2(wf * wf.conj(), shape)[np.ix_(iy, ix)]
     h, w = ly + 1, lx + 1  # centre index below: [ly, lx]
     n0 = den[h - 1, w - 1]
     with np.errstate(invalid="ignore", divide="ignore"):
@@ -273,12 +276,16 @@ def _spectral_direction(z: np.ndarray, valid: np.ndarray, window_deg: float = 10
     theta_d, aps = _aps(p, 0.5)
     t0 = theta_d[int(np.argmax(aps))]
     h, w = z.shape
-    fy = -np.fft.fftshift(np.fft.fftfreq(h))[:, None] * np.ones((1, w))
-    fx = np.fft.fftshift(np.fft.fftfreq(w))[None, :] * np.ones((h, 1))
-    ang = np.rad2deg(np.arctan2(fy, fx)) % 180.0
-    d = np.abs((ang - t0 + 90.0) % 180.0 - 90.0)
-    sel = (d <= window_deg) & ((fx != 0) | (fy != 0))
-    pw, x, y = p[sel], fx[sel], fy[sel]
+    fy = -np.fft.fftshift(np.fft.fftfreq(h))[:, None]
+    fx = np.fft.fftshift(np.fft.fftfreq(w))[None, :]
+    # candidates by a cheap cone test with 0.01° to spare, then the exact angular test on them only
+    t = np.deg2rad(t0)
+    cand = (fx * np.cos(t) + fy * np.sin(t)) ** 2 >= (fx * fx + fy * fy) * np.cos(np.deg2rad(window_deg + 0.01)) ** 2
+    r, c = np.nonzero(cand)
+    x, y = fx[0, c], fy[r, 0]
+    d = np.abs((np.rad2deg(np.arctan2(y, x)) % 180.0 - t0 + 90.0) % 180.0 - 90.0)
+    sel = (d <= window_deg) & ((x != 0) | (y != 0))
+    pw, x, y = p[r[sel], c[sel]], x[sel], y[sel]
     txx, tyy, txy = np.sum(pw * x * x), np.sum(pw * y * y), np.sum(pw * x * y)
     # the second modulo maps -0.0 / -1e-15 (which `% 180` rounds to 180.0) into [0, 180)
     return float(np.rad2deg(0.5 * np.arctan2(2 * txy, txx - tyy)) % 180.0 % 180.0)
@@ -300,13 +307,17 @@ def _slope(z: np.ndarray, dx: float) -> np.ndarray:
     """Slope along the last axis: 7-point where its stencil is valid (z NaN = invalid), else 5-point, else
     3-point central, else one-sided; NaN where no neighbour along the axis is valid."""
     d = _slope7(z, dx) if z.shape[-1] >= 7 else np.full(z.shape, np.nan)
-    d5 = np.full(z.shape, np.nan)
-    d5[..., 2:-2] = (z[..., :-4] - 8 * z[..., 1:-3] + 8 * z[..., 3:-1] - z[..., 4:]) / (12.0 * dx)
-    d3, fwd, bwd = (np.full(z.shape, np.nan) for _ in range(3))
-    d3[..., 1:-1] = (z[..., 2:] - z[..., :-2]) / (2.0 * dx)
-    fwd[..., :-1] = bwd[..., 1:] = np.diff(z, axis=-1) / dx
-    for lower in (d5, d3, fwd, bwd):  # fall back only where the higher order is undefined (NaN)
-        d = np.where(np.isnan(d), lower, d)
+    r, c = np.nonzero(np.isnan(d))  # the lower orders only where the 7-point one is undefined (ends, mask edges)
+    if r.size:
+        zp = np.pad(z, ((0, 0), (2, 2)), constant_values=np.nan)  # NaN beyond the ends: stencils there fail
+        c = c + 2
+        lower = ((zp[r, c - 2] - 8 * zp[r, c - 1] + 8 * zp[r, c + 1] - zp[r, c + 2]) / (12.0 * dx),
+                 (zp[r, c + 1] - zp[r, c - 1]) / (2.0 * dx), (zp[r, c + 1] - zp[r, c]) / dx,
+                 (zp[r, c] - zp[r, c - 1]) / dx)   # 5-point, 3-point central, forward, backward
+        v = lower[0]
+        for low in lower[1:]:
+            v = np.where(np.isnan(v), low, v)
+        d[r, c - 2] = v
     return d
 
 

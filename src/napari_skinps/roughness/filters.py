@@ -366,6 +366,11 @@ def fit_polynomial_form(z, *, degree: int = 1, mask=None, pixel_size_mm: float |
         _positive("pixel_size_mm", pixel_size_mm)
     z64 = z.astype(np.float64)
     w = _weights(z64, mask) > 0
+    if z.ndim == 2 and degree <= 2 and min(z.shape) > 1:
+        n_terms = (degree + 1) * (degree + 2) // 2
+        if np.count_nonzero(w) < n_terms:
+            raise FilterError(f"degree {degree} needs at least {n_terms} valid samples, got {int(np.count_nonzero(w))}")
+        return _surface_form(z64, w, int(degree))
     # coordinates in the project frame (x right = column, y up = -row), scaled to [-1, 1]
     grids = np.meshgrid(*[np.linspace(-1.0, 1.0, n) if n > 1 else np.zeros(1) for n in z.shape], indexing="ij")
     coords = [grids[-1]] + ([-grids[0]] if z.ndim == 2 else [])
@@ -383,6 +388,33 @@ def fit_polynomial_form(z, *, degree: int = 1, mask=None, pixel_size_mm: float |
     else:
         coef, *_ = np.linalg.lstsq(av, zv, rcond=None)
     return (a @ coef).reshape(z.shape)
+
+
+def _surface_form(z: np.ndarray, w: np.ndarray, degree: int, step: int = 1) -> np.ndarray:
+    """Least-squares polynomial form (total degree <= 2) of the map ``z`` through its pixels ``w`` (bool),
+    fitted on every ``step``-th row and column and evaluated on the whole grid, without an (N, terms) design
+    matrix: the normal equations' entries are the moments ``Σ w x^i y^j = (Yᵀ W X)[j, i]`` (small matrix
+    products over the grid's powers; x = column, y = -row, both scaled to [-1, 1]), the form ``Y C Xᵀ`` -- the
+    solution of :func:`fit_polynomial_form`, summed in another order (also the wrinkle reference's quadric)."""
+    h, wd = z.shape
+    x = np.linspace(-1.0, 1.0, wd)[:, None] ** np.arange(2 * degree + 1)      # (W, 2d+1): x = column
+    y = (-np.linspace(-1.0, 1.0, h))[:, None] ** np.arange(2 * degree + 1)    # (H, 2d+1): y up = -row
+    terms = [(0, 0)] + [(i, d - i) for d in range(1, degree + 1) for i in range(d, -1, -1)]  # (x, y) powers
+    ws, xs, ys = w[::step, ::step], x[::step], y[::step]
+    # einsum, not matmul, for the products with a map: OpenBLAS' threads spin-wait and cost more CPU than
+    # these few multiply-adds per pixel
+    mw = ys.T @ np.einsum("rc,ci->ri", ws.astype(np.float64), xs)   # mw[j, i] = Σ w x^i y^j
+    mz = ys[:, :degree + 1].T @ np.einsum("rc,ci->ri", np.where(ws, z[::step, ::step], 0.0), xs[:, :degree + 1])
+    gram = np.array([[mw[b + q, a + p] for (p, q) in terms] for (a, b) in terms])
+    coef, *_ = np.linalg.lstsq(gram, np.array([mz[b, a] for (a, b) in terms]), rcond=None)
+    cm = np.zeros((degree + 1, degree + 1))
+    for c, (a, b) in zip(coef, terms):
+        cm[b, a] = c
+    yc = y[:, :degree + 1] @ cm                              # (H, d+1): the coefficient of each power of x
+    out = yc[:, :1] * x[None, :, 0]
+    for i in range(1, degree + 1):
+        out += yc[:, i:i + 1] * x[None, :, i]
+    return out
 
 
 #: method -> ``degree`` (None = use the caller's ``degree``) for :func:`remove_form`.

@@ -42,7 +42,6 @@ dimension of surfaces", Proc. R. Soc. Lond. A 425:113-127, 1989, doi:10.1098/rsp
 
 from __future__ import annotations
 
-import warnings
 from dataclasses import dataclass
 
 import numpy as np
@@ -169,6 +168,21 @@ def power_spectrum_dimension(height_mm, *, pixel_size_mm: float, mask=None,
                          warning=warning)
 
 
+def _box_extreme(z: np.ndarray, s: int, op) -> np.ndarray:
+    """``op`` (np.fmax / np.fmin: NaN ignored, NaN for all-NaN boxes) over every box of ``s`` cells, i.e. the
+    ``(s + 1)²`` grid points ``[i s, i s + s] x [j s, j s + s]``, separable (rows, then columns)."""
+    nr, nc = (z.shape[0] - 1) // s, (z.shape[1] - 1) // s
+    rows = op.reduce([z[o:o + s * nr:s] for o in range(s + 1)])              # (nr, W): over each box's rows
+    return op.reduce([rows[:, o:o + s * nc:s] for o in range(s + 1)])        # (nr, nc)
+
+
+def _merge2(m: np.ndarray, op) -> np.ndarray:
+    """Box extremes of twice the side from those of ``m`` (2 x 2 neighbours; a trailing odd box is dropped)."""
+    r, c = m.shape[0] // 2 * 2, m.shape[1] // 2 * 2
+    m = op(m[0:r:2], m[1:r:2])
+    return op(m[:, 0:c:2], m[:, 1:c:2])
+
+
 def cube_counting_dimension(height_mm, *, pixel_size_mm: float, mask=None,
                             box_sizes_px: tuple[int, ...] | None = None) -> FractalResult:
     """Fractal dimension by cube counting (thesis Fig. 4.8).
@@ -211,17 +225,15 @@ def cube_counting_dimension(height_mm, *, pixel_size_mm: float, mask=None,
     if sizes.size < 3 or np.any(sizes < 1) or np.any(sizes > n_cells):
         raise RoughnessError(f"box_sizes_px needs >= 3 sizes in [1, {n_cells}] pixels, got {box_sizes_px!r}")
     counts, relief = [], []
-    full = bool(valid.all())
+    prev = None
     for s in sizes.tolist():
-        # box of s x s cells = (s + 1) x (s + 1) grid points, sharing its edge points with its neighbours
-        blocks = np.lib.stride_tricks.sliding_window_view(z, (s + 1, s + 1))[::s, ::s]
         eps = s * dx
-        if full:  # no NaN: the plain reductions (nanmax copies the blocks)
-            zmax, zmin = blocks.max(axis=(2, 3)), blocks.min(axis=(2, 3))
+        if prev is not None and s == 2 * prev[0]:
+            # a box of 2k cells is the union of 2 x 2 boxes of k cells (shared edges): its extremes are theirs
+            zmax, zmin = _merge2(prev[1], np.fmax), _merge2(prev[2], np.fmin)
         else:
-            with warnings.catch_warnings():
-                warnings.simplefilter("ignore", RuntimeWarning)  # all-NaN boxes -> NaN, dropped below
-                zmax, zmin = np.nanmax(blocks, axis=(2, 3)), np.nanmin(blocks, axis=(2, 3))
+            zmax, zmin = _box_extreme(z, s, np.fmax), _box_extreme(z, s, np.fmin)
+        prev = (s, zmax, zmin)
         ok = np.isfinite(zmax)
         counts.append(float(np.sum(np.floor(zmax[ok] / eps) - np.floor(zmin[ok] / eps) + 1)))
         relief.append(float(np.mean(zmax[ok] - zmin[ok])) / eps)

@@ -284,7 +284,8 @@ def register(height, reference, *, pixel_size_mm: float, reference_pixel_size_mm
              coarse: str = "auto", markers=None, icp: str = "point_to_plane", with_scale: bool = True,
              max_iterations: int = 100, tol_mm: float | None = None, max_points: int = 20000,
              min_overlap: float = 0.5, min_ncc: float = 0.25, angle_step_deg: float = 3.0,
-             max_rms_ratio: float = 0.6, max_scale_change: float = 0.1) -> Registration:
+             max_rms_ratio: float = 0.6, max_scale_change: float = 0.1,
+             max_rotation_deg: float | None = None) -> Registration:
     """Register a reference height map (other device, smaller field) onto our height map.
 
     Parameters
@@ -322,6 +323,9 @@ def register(height, reference, *, pixel_size_mm: float, reference_pixel_size_mm
         is flagged (two unrelated skin patches fit at a ratio near 1; a true match at the PS error level).
     max_scale_change : float
         A lateral scale further than this from 1 is flagged (pixel sizes are known to a few per cent).
+    max_rotation_deg : float, optional
+        The coarse search tries only rotations within ±this, degrees (:func:`~.registration_coarse.coarse_register`);
+        default every angle.
 
     Returns
     -------
@@ -349,7 +353,8 @@ def register(height, reference, *, pixel_size_mm: float, reference_pixel_size_mm
         raise RegistrationError(f"max_iterations must be ≥ 1, got {max_iterations}")
     tol = ps / 100.0 if tol_mm is None else float(tol_mm)
     M2, score = _coarse.coarse_register(h, ref, pixel_size_mm=ps, reference_pixel_size_mm=rps, method=coarse,
-                                        markers=markers, angle_step_deg=angle_step_deg)
+                                        markers=markers, angle_step_deg=angle_step_deg,
+                                        max_rotation_deg=max_rotation_deg)
     src = planar_points(ref, rps, valid_only=True, max_points=max_points)
     # the coarse 2D similarity + the piston as the ICP's start
     T0 = np.eye(4)

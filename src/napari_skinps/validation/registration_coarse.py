@@ -283,6 +283,13 @@ def _coarse_sweep(coarse, fine, angle_step_deg):
     return _refine_best(coarse, fine, families, angle_step_deg)
 
 
+def _coarse_bounded(coarse, fine, angle_step_deg, max_rotation_deg):
+    """NCC over the angles of the grid within ±max_rotation_deg only (one family), refined on the fine level."""
+    k = int(np.ceil(max_rotation_deg / angle_step_deg))
+    angles = np.clip(np.arange(-k, k + 1) * angle_step_deg, -max_rotation_deg, max_rotation_deg)
+    return _refine_best(coarse, fine, [[(float(a), 1.0) for a in np.unique(angles)]], angle_step_deg)
+
+
 def _coarse_markers(markers):
     from skimage.transform import SimilarityTransform
 
@@ -323,7 +330,7 @@ COARSE_METHODS = {"auto": _coarse_auto, "logpolar": _coarse_logpolar, "sweep": _
 
 def coarse_register(height, reference, *, pixel_size_mm: float, reference_pixel_size_mm: float,
                     method: str = "auto", markers=None, angle_step_deg: float = 3.0,
-                    highpass_mm: float = 0.5):
+                    highpass_mm: float = 0.5, max_rotation_deg: float | None = None):
     """2D similarity from the reference's planar mm coordinates to ours.
 
     Parameters
@@ -340,6 +347,9 @@ def coarse_register(height, reference, *, pixel_size_mm: float, reference_pixel_
         Angle grid step, degrees.
     highpass_mm : float
         σ of the Gaussian removed before matching, mm (keeps the wrinkles and lines, drops form and tilt).
+    max_rotation_deg : float, optional
+        Search only rotations within ±this (degrees; e.g. the same zone re-imaged): the image methods then sweep
+        that range alone, so a look-alike at a half turn cannot win. Default: every angle.
 
     Returns
     -------
@@ -357,6 +367,8 @@ def coarse_register(height, reference, *, pixel_size_mm: float, reference_pixel_
         return M, score
     if not angle_step_deg > 0:
         raise RegistrationError(f"angle_step_deg must be > 0, got {angle_step_deg}")
+    if max_rotation_deg is not None and not 0 <= max_rotation_deg <= 180:
+        raise RegistrationError(f"max_rotation_deg must be in [0, 180], got {max_rotation_deg}")
     h, ref = np.asarray(height, dtype=np.float64), np.asarray(reference, dtype=np.float64)
     ref, crop_shift = _central_crop(ref, reference_pixel_size_mm, h.shape, pixel_size_mm)
     hp_mm = min(highpass_mm, min(ref.shape) * reference_pixel_size_mm / 6)
@@ -370,7 +382,10 @@ def coarse_register(height, reference, *, pixel_size_mm: float, reference_pixel_
         rg, v_ref = _to_grid(ref, reference_pixel_size_mm, g, hp_mm)
         levels.append({"g": g, "ours": ours, "ours_valid": v_ours, "ref": rg, "ref_valid": v_ref,
                        "matcher": _Matcher(ours)})
-    score, M = COARSE_METHODS[method](levels[0], levels[1], angle_step_deg)
+    if max_rotation_deg is None:
+        score, M = COARSE_METHODS[method](levels[0], levels[1], angle_step_deg)
+    else:
+        score, M = _coarse_bounded(levels[0], levels[1], angle_step_deg, float(max_rotation_deg))
     if M is None:
         raise RegistrationError(f"reference field ({ref.shape[1] * reference_pixel_size_mm:.1f} × "
                                 f"{ref.shape[0] * reference_pixel_size_mm:.1f} mm) does not fit inside our map "

@@ -133,7 +133,14 @@ def _check_labels(labels, shape) -> np.ndarray:
 def _inner_distance(inner: np.ndarray) -> np.ndarray:
     """Distance (px) of each wrinkle pixel to its wrinkle's boundary (``inner`` = :func:`label_interiors`);
     the image border counts as boundary."""
-    return ndimage.distance_transform_edt(np.pad(inner, 1))[1:-1, 1:-1]
+    import cv2  # OpenCV's exact Euclidean transform (Felzenszwalb) is 2-5x faster than scipy's
+
+    padded = np.pad(inner, 1)
+    d32 = cv2.distanceTransform(padded.view(np.uint8), cv2.DIST_L2, cv2.DIST_MASK_PRECISE)[1:-1, 1:-1]
+    if d32.size and d32.max() >= 2000:  # d² no longer recoverable from float32: scipy's float64 transform
+        return ndimage.distance_transform_edt(padded)[1:-1, 1:-1]
+    # d² is an integer, exact after rounding below 2000 px: the same float64 distances as scipy's
+    return np.sqrt(np.rint(d32.astype(np.float64) ** 2))
 
 
 def _exclusion(lab: np.ndarray, margin_px: np.ndarray) -> np.ndarray:

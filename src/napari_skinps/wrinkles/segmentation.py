@@ -255,11 +255,12 @@ def _cores(depth_s, lines, valid, p, dx, rc):
                                                 p.hysteresis_fraction * p.depth_threshold_mm, p.depth_threshold_mm)
     cand, n = ndimage.label(deep, structure=_EIGHT)
     if rc is not None:
-        return _seeded_cores(depth_s, cand, valid, rc, p, dx)
+        return (*_seeded_cores(depth_s, cand, valid, rc, p, dx), None)
     if n == 0:
-        return cand.astype(np.int32), 0
+        return cand.astype(np.int32), 0, cand.astype(np.int32)
     count = np.bincount(cand.ravel(), minlength=n + 1)
-    length = skeleton_length_px(label_skeleton(cand, touching=False), n) * dx
+    skel = label_skeleton(cand, touching=False)
+    length = skeleton_length_px(skel, n) * dx
     keep = (count * dx * dx >= p.min_area_mm2) & (length >= p.min_length_mm)
     # ridge methods: a whole core is kept or dropped by its share of line-like pixels (a pixel-wise AND would
     # break a wrinkle wherever the filter response dips)
@@ -268,7 +269,9 @@ def _cores(depth_s, lines, valid, p, dx, rc):
     keep[0] = False
     new = np.zeros(n + 1, dtype=np.int32)
     new[keep] = np.arange(1, int(keep.sum()) + 1)
-    return new[cand], int(keep.sum())
+    # the cores' centre lines too: thinning is local and the candidates are 8-separated, so the skeleton of
+    # the kept ones is the candidates' skeleton on them
+    return new[cand], int(keep.sum()), new[skel]
 
 
 def _smooth(depth, valid, p, dx):
@@ -351,18 +354,19 @@ def segment_wrinkles(height_mm, *, pixel_size_mm: float, method: str = "watershe
     d1 = _valley_depth(z, valid, dx, p.cutoff_mm)
     lines = SEGMENTATION_METHODS[method](np.where(valid, -d1, 0.0), valid, p, dx)
     depth_s = _smooth(d1, valid, p, dx)
-    cores1, n1 = _cores(depth_s, lines, valid, p, dx, rc)
+    cores1, n1, _ = _cores(depth_s, lines, valid, p, dx, rc)
     if n1:
         depth = _valley_depth(z, valid, dx, p.cutoff_mm, cores1 > 0, p.exclusion_mm)
         # the two depths differ by the change of the reference surface, which varies on the scale of λc >> λs:
         # the λs low-pass passes it unchanged (transmission >= 0.99), so smoothing it again is not needed
         depth_s = depth_s + (depth - d1)
     # 2. cores on the refined depth
-    cores, n = _cores(depth_s, lines, valid, p, dx, rc)
+    cores, n, centre = _cores(depth_s, lines, valid, p, dx, rc)
     if n == 0:
         return np.zeros(z.shape, dtype=np.int32)
     # 3. watershed of -depth from the cores, within max_width/2 of a centre line, cut at extent_fraction
-    centre = label_skeleton(cores, touching=rc is not None)
+    if centre is None:  # seeded cores may touch: skeletonised apart
+        centre = label_skeleton(cores, touching=True)
     missing = np.bincount(centre.ravel(), minlength=n + 1) == 0   # tiny cores with an empty skeleton
     missing[0] = False
     if missing.any():

@@ -28,7 +28,7 @@ import numpy as np
 from scipy import ndimage
 
 from .errors import SegmentationError
-from ..roughness.filters import gaussian_weights
+from ..roughness.filters import _surface_form, gaussian_weights
 from ..roughness.result import RoughnessError, valid_data
 
 __all__ = ["SegmentationError", "check_height", "check_pixel_size", "masked_lowpass", "valley_depth"]
@@ -70,34 +70,15 @@ def check_height(height_mm, mask=None, *, name: str = "height_mm") -> tuple[np.n
 
 
 def _quadric(z: np.ndarray, keep: np.ndarray, step: int = 1) -> np.ndarray:
-    """Least-squares quadric ``Σ a_ij u^i v^j`` (i + j <= 2) through ``z[keep]``, evaluated on the whole grid.
+    """Least-squares quadric ``Σ a_ij x^i y^j`` (i + j <= 2) through ``z[keep]``, evaluated on the whole grid.
 
     The skin's form (curvature radii of hundreds of mm) is removed before the Gaussian reference: near the
     borders and wrinkle tips the normalised convolution sees a one-sided neighbourhood and would turn a tilt
-    or a curvature into false valleys. Solved from the 6x6 normal equations whose entries are the weighted
-    moments ``Σ w u^i v^j = U^T W V`` (small matrix products; the same fit as
-    :func:`napari_skinps.roughness.filters.fit_polynomial_form` with ``degree=2`` without its (N, 6) design matrix),
-    on every ``step``-th row and column (the form is smooth; ``step`` << λc). ``u``, ``v`` are the row and
-    column coordinates scaled to [-1, 1] (conditioning).
+    or a curvature into false valleys. :func:`napari_skinps.roughness.filters.fit_polynomial_form`'s fit with
+    ``degree=2`` from the moments of the normal equations, on every ``step``-th row and column (the form is
+    smooth; ``step`` << λc).
     """
-    u = np.linspace(-1.0, 1.0, z.shape[0])
-    v = np.linspace(-1.0, 1.0, z.shape[1])
-    U = u[:, None] ** np.arange(5)                     # (H, 5) powers 0..4
-    V = v[:, None] ** np.arange(5)                     # (W, 5)
-    ks = keep[::step, ::step]
-    w = ks.astype(np.float64)
-    zw = np.where(ks, z[::step, ::step], 0.0)
-    Us, Vs = U[::step], V[::step]
-    mw = Us.T @ (w @ Vs)                               # mw[i, j] = Σ w u^i v^j
-    mz = Us[:, :3].T @ (zw @ Vs[:, :3])
-    terms = [(i, j) for i in range(3) for j in range(3 - i)]
-    a = np.array([[mw[i + k, j + l] for (k, l) in terms] for (i, j) in terms])
-    rhs = np.array([mz[i, j] for (i, j) in terms])
-    coef = np.linalg.lstsq(a, rhs, rcond=None)[0]
-    cm = np.zeros((3, 3))
-    for c, (i, j) in zip(coef, terms):
-        cm[i, j] = c
-    return U[:, :3] @ cm @ V[:, :3].T
+    return _surface_form(z, keep, 2, step)
 
 
 def _square_max(x: np.ndarray, r: int) -> np.ndarray:
@@ -170,6 +151,7 @@ def masked_lowpass(z: np.ndarray, keep: np.ndarray, *, cutoff_mm: float, pixel_s
 
 def _upsample(x: np.ndarray, f: int, shape: tuple[int, int]) -> np.ndarray:
     """Linear interpolation from block centres back to the pixel centres (separable, clamped at the ends)."""
+    x = np.asarray(x, dtype=np.float64)
     for ax, n in enumerate(shape):
         m = x.shape[ax]
         pos = np.clip((np.arange(n) + 0.5) / f - 0.5, 0, m - 1)
@@ -177,9 +159,12 @@ def _upsample(x: np.ndarray, f: int, shape: tuple[int, int]) -> np.ndarray:
         t = pos - i0
         i1 = np.minimum(i0 + 1, m - 1)
         if ax == 0:
-            x = x[i0] * (1.0 - t)[:, None] + x[i1] * t[:, None]
-        else:
-            x = x[:, i0] * (1.0 - t) + x[:, i1] * t
+            t = t[:, None]
+        a, b = (x[i0], x[i1]) if ax == 0 else (x[:, i0], x[:, i1])
+        a *= 1.0 - t   # in place: the same products and sum as a * (1 - t) + b * t, two full arrays fewer
+        b *= t
+        a += b
+        x = a
     return x
 
 

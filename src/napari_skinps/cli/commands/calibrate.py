@@ -8,6 +8,9 @@ exposure IMAGE     chart under each LED colour → exposure times that balance R
 crosstalk R G B    white target under the red, green, blue LED alone → 3 × 3 mixing matrix
 lights CHROME      chrome-sphere acquisition (with mask) → light directions; ``--matte`` → intensities
 flatfield WHITE    flat white target acquisition (same lights) → gain maps
+leds               chrome sphere at ≥ 2 known positions (``--sphere ACQ --sphere-centre-mm X,Y,Z``, repeated;
+                   ``--sphere-radius-mm``) and / or flat diffuse target(s) (``--plane ACQ``) → near-LED positions,
+                   principal directions, µ, RGB intensities; prints the ray miss distances and shading RMS
 scale IMAGE        checkerboard (``--checkerboard 9x6 --square-mm 2``) or ruler (``--ruler R,C R,C --distance-mm``)
 show               print the calibration
 apply ACQ -o OUT   write a calibrated copy of an acquisition (.skinps.tif)
@@ -19,7 +22,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-HELP = "compute calibration steps (chart/CCM, exposures, crosstalk, lights, flat field, scale) into a file"
+HELP = "compute calibration steps (chart/CCM, exposures, crosstalk, lights, LEDs, flat field, scale) into a file"
 
 
 def _point(text: str) -> tuple[float, float]:
@@ -28,6 +31,14 @@ def _point(text: str) -> tuple[float, float]:
     except ValueError:
         raise argparse.ArgumentTypeError(f"point {text!r} must be ROW,COL in pixels, e.g. 120.5,88") from None
     return r, c
+
+
+def _xyz(text: str) -> tuple[float, float, float]:
+    try:
+        x, y, z = (float(v) for v in text.split(","))
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} must be X,Y,Z (three numbers), e.g. -6,5,12") from None
+    return x, y, z
 
 
 def _pattern(text: str) -> tuple[int, int]:
@@ -88,6 +99,24 @@ def add_parser(subparsers) -> None:
     s = step("lights", "chrome sphere → light directions (matte sphere → intensities)")
     s.add_argument("chrome", type=Path, help="acquisition of the chrome sphere (with a mask)")
     s.add_argument("--matte", type=Path, help="acquisition of a matte sphere under the same lights (with a mask)")
+
+    s = step("leds", "chrome sphere at known positions and / or a flat target → near-LED positions, µ, intensity")
+    s.add_argument("--sphere", type=Path, action="append", default=[], metavar="ACQ",
+                   help="acquisition of the chrome sphere (with a mask), one per position (repeat, ≥ 2)")
+    s.add_argument("--sphere-centre-mm", type=_xyz, action="append", default=[], metavar="X,Y,Z",
+                   help="the sphere's centre (camera frame, mm), one per --sphere, in the same order; "
+                        "write --sphere-centre-mm=-6,5,12 when X is negative")
+    s.add_argument("--sphere-radius-mm", type=float, help="the chrome sphere's radius, mm")
+    s.add_argument("--plane", type=Path, action="append", default=[], metavar="ACQ",
+                   help="acquisition of a flat diffuse target under the same LEDs (repeat per target position)")
+    s.add_argument("--plane-height-mm", type=float, action="append", default=[], metavar="Z",
+                   help="the target's height at the image centre, mm, one per --plane (default 0)")
+    s.add_argument("--plane-normal", type=_xyz, action="append", default=[], metavar="NX,NY,NZ",
+                   help="the target's normal (tilt), one per --plane (default 0,0,1)")
+    s.add_argument("--pixel-size-mm", type=float, help="pixel size (default: the acquisitions', the calibration's)")
+    s.add_argument("--keep-sphere-positions", action="store_true",
+                   help="the plane fit keeps the sphere's positions (fits direction, µ, intensity only)")
+    s.add_argument("--leds-txt", type=Path, help="also write the LEDs as leds.txt (no intensities; refuses an existing file)")
 
     s = step("flatfield", "flat white target under each light → gain maps")
     s.add_argument("white", type=Path, help="acquisition of the flat white target (same lights and channels)")
@@ -166,6 +195,28 @@ def _lights(args, cal):
     return run_lights(_stack(args.chrome), None if args.matte is None else _stack(args.matte), calibration=cal)
 
 
+def _leds(args, cal):
+    from ...calibration.leds import PlaneTarget, SpherePose
+    from ...calibration.workflow_leds import LEDSettings, run_leds
+    from ...errors import UsageError
+
+    if len(args.sphere_centre_mm) != len(args.sphere) or (args.sphere and args.sphere_radius_mm is None):
+        raise UsageError(f"leds: give one --sphere-centre-mm per --sphere ({len(args.sphere)} sphere(s), "
+                         f"{len(args.sphere_centre_mm)} centre(s)) and --sphere-radius-mm")
+    n = len(args.plane)
+    if len(args.plane_height_mm) not in (0, n) or len(args.plane_normal) not in (0, n):
+        raise UsageError(f"leds: --plane-height-mm and --plane-normal, when given, once per --plane ({n})")
+    if args.leds_txt is not None and args.leds_txt.exists():  # before any work: the text file is never replaced
+        from ...errors import OutputExistsError
+
+        raise OutputExistsError(f"{args.leds_txt} exists; refusing to overwrite it")
+    spheres = [(_stack(p), SpherePose(c, args.sphere_radius_mm)) for p, c in zip(args.sphere, args.sphere_centre_mm)]
+    heights, normals = args.plane_height_mm or [0.0] * n, args.plane_normal or [(0.0, 0.0, 1.0)] * n
+    planes = [(_stack(p), PlaneTarget(heights[i], normals[i])) for i, p in enumerate(args.plane)]
+    return run_leds(spheres, planes, LEDSettings(pixel_size_mm=args.pixel_size_mm,
+                                                 fit_position=not args.keep_sphere_positions), cal)
+
+
 def _flatfield(args, cal):
     from ...calibration.workflow_stacks import FlatFieldSettings, run_flat_field
 
@@ -208,7 +259,7 @@ def _write_acquisition(args, cal_path: Path, *, apply: bool) -> int:
 
 
 _STEPS = {"chart": _chart, "exposure": _exposure, "crosstalk": _crosstalk, "lights": _lights,
-          "flatfield": _flatfield, "scale": _scale}
+          "leds": _leds, "flatfield": _flatfield, "scale": _scale}
 
 
 def run(args) -> int:
@@ -232,4 +283,8 @@ def run(args) -> int:
         print(f"warning: {note}")
     save_calibration(res.calibration, path, device=args.device or "")
     print(f"updated {path}: {args.step}")
+    if args.step == "leds" and args.leds_txt is not None:  # after the calibration: never a leds.txt without it
+        from ...reconstruction.near_light import write_leds_txt
+
+        print(f"wrote {write_leds_txt(args.leds_txt, res.result.leds)}")
     return 0

@@ -6,6 +6,11 @@ Example::
     skinps capture --port /dev/ttyACM0 --camera opencv:0 --subject-id S017 --exposure red=6000 green=8000 \\
                    blue=10000 --calibration rig.json -o S017_forehead.skinps.tif
     skinps capture --port /dev/ttyACM0 --polarised --analyser motor --subject-id S017 -o S017_pol
+    skinps capture --simulate --multiplexed --subject-id S017 -o S017_mx
+
+``--multiplexed`` takes 4 RGB frames instead of 12: frame k lights LED k red, LED k+1 green and LED k+2 blue at
+once (``MULTI``, docs/multiplexing.md); the simulated rig then has an RGB camera with channel crosstalk, and
+``skinps reconstruct`` unmixes and regroups the frames before photometric stereo.
 
 ``--polarised`` turns the controller's motorised analyser (``POL``) when it has one (``--analyser auto``, the
 default; ``motor`` requires one and fails before any frame otherwise), else asks the operator to turn it
@@ -71,6 +76,9 @@ def add_parser(subparsers) -> None:
     p.add_argument("--analyser", choices=ANALYSER_MODES, default=DEFAULT_ANALYSER_MODE,
                    help="with --polarised: auto = the motorised analyser if the controller has one, else ask; "
                         "motor = require it (error before any frame without one); manual = always ask")
+    p.add_argument("--multiplexed", action="store_true",
+                   help="spectral multiplexing: 4 RGB frames, frame k lights LED k red, k+1 green, k+2 blue at once "
+                        "(needs an RGB camera and firmware with MULTI; the simulated rig's camera is then RGB)")
     p.add_argument("--calibration", type=Path, help="rig calibration .json (skinps calibrate): lights, exposures, "
                                                     "pixel size, referenced by the acquisition; or an earlier "
                                                     ".skinps.tif whose lights and exposures are reused")
@@ -78,6 +86,13 @@ def add_parser(subparsers) -> None:
     size = DEFAULT_SIM_SETTINGS.shape[0]  # the simulated camera's own default, as in the Capture dock
     p.add_argument("--size", type=int, default=size, help=f"simulated rig: image side in px (default {size})")
     p.add_argument("--seed", type=int, default=0, help="simulated rig: surface seed")
+    p.add_argument("--sim-leds", nargs=2, type=float, metavar=("RADIUS_MM", "HEIGHT_MM"),
+                   help="simulated rig: near point LEDs on a ring of RADIUS_MM around the camera axis, HEIGHT_MM "
+                        "above the skin (1/r² falloff); the capture writes <name>.leds.txt beside it for "
+                        "skinps reconstruct --near-light")
+    p.add_argument("--sim-motion", nargs=4, type=float, metavar=("DRIFT_PX_S", "TREMOR_PX", "BREATHING_PX", "ROT_DEG"),
+                   help="simulated rig: the skin moves (drift speed px/s, tremor sd px, breathing amplitude px at "
+                        "0.25 Hz, sway rotation deg; seeded by --seed), each frame at its modelled time")
     p.add_argument("-o", "--output", type=Path, required=True, help="output .skinps.tif (must not exist)")
 
 
@@ -112,7 +127,7 @@ def run(args) -> int:
     from ...acquisition import CHANNELS
     from ...errors import UsageError
     from ...hardware.capture_records import DEFAULT_EXPOSURES_US, CaptureError, CapturePlan, capture_metadata
-    from ...hardware.rig import SIMULATOR, open_rig
+    from ...hardware.rig import SIMULATOR, RigGeometry, open_rig
     from ...hardware.sequence import DEFAULT_ANALYSER_MODE, check_capture_output
     from ...synthetic.rendering import SkinSampleSettings
 
@@ -122,6 +137,9 @@ def run(args) -> int:
     port = SIMULATOR if args.simulate else (None if args.port == "auto" else args.port)
     if args.size < 16:
         raise UsageError(f"--size must be >= 16 px; got {args.size}")
+    if args.multiplexed and (args.polarised or args.white):
+        raise UsageError("--multiplexed lights red, green and blue at once: it cannot be combined with "
+                         f"{'--polarised' if args.polarised else '--white'}")
     if args.analyser != DEFAULT_ANALYSER_MODE and not args.polarised:
         raise UsageError(f"--analyser {args.analyser} chooses who turns the analyser of a --polarised capture; "
                          "add --polarised")
@@ -129,11 +147,21 @@ def run(args) -> int:
     say = (lambda *a: None) if args.quiet else (lambda text: print(text, file=sys.stderr, flush=True))
     say(f"connecting to {port or 'the first controller found'} and camera {camera}…")
     settings = SkinSampleSettings(shape=(args.size, args.size), seed=args.seed)
+    if (args.sim_leds or args.sim_motion) and not args.simulate:
+        raise UsageError("--sim-leds and --sim-motion configure the simulated rig: add --simulate")
+    geometry = RigGeometry(*args.sim_leds) if args.sim_leds else None
+    camera_options = {"sensor": "rgb"} if args.multiplexed and camera == "sim" else {}
+    if args.sim_motion:
+        from ...synthetic.motion import MotionModel
+
+        drift, tremor, breathing, rotation = args.sim_motion
+        camera_options["motion"] = MotionModel(drift_px_per_s=drift, tremor_px=tremor, breathing_px=breathing,
+                                               rotation_deg=rotation, seed=args.seed)
     with open_rig(port, camera=camera, calibration=args.calibration, sim_settings=settings,
-                  sim_analyser=True) as rig:
+                  sim_analyser=True, camera_options=camera_options, sim_geometry=geometry) as rig:
         say(f"connected: {rig.description}")
         exposures = {**DEFAULT_EXPOSURES_US, **rig.exposures_us, **dict(args.exposure)}
-        plan = CapturePlan(exposures_us=exposures, colours=colours,
+        plan = CapturePlan(exposures_us=exposures, colours=colours, multiplexed=args.multiplexed,
                            polariser_states=("parallel", "crossed") if args.polarised else ("none",))
         progress = None if args.quiet else (lambda m, f: print(f"[{100 * f:3.0f}%] {m}", file=sys.stderr))
         try:
@@ -155,4 +183,11 @@ def run(args) -> int:
     per_frame = ", ".join(f"{f.frame_s * 1e3:.1f}" for f in result.frames)
     print(f"captured {result.summary()}")
     print(f"frame times (ms): {per_frame}")
+    if geometry is not None and result.path is not None:
+        from ...hardware.rig import leds_txt_for
+
+        print(f"LED positions: {leds_txt_for(result.path)} (skinps reconstruct --near-light)")
+    modelled = result.acquisition.metadata.extra["capture"].get("modelled_total_s")
+    if modelled is not None:
+        print(f"modelled rig time: {modelled:.3f} s ({len(result.frames)} frames; docs/multiplexing.md)")
     return 0

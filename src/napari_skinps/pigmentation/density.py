@@ -1,0 +1,184 @@
+"""The albedo a chromophore analysis starts from, its valid pixels, and its optical density.
+
+Public objects
+--------------
+AlbedoInput      per-pixel red, green, blue albedo (colour-corrected when possible), valid mask, pixel size, notes.
+albedo_input     read it from a reconstruction (in memory, saved folder or its path).
+optical_density  ``−ln ρ`` per channel, NaN outside the mask.
+
+Valid pixels (all channels): inside every channel's photometric-stereo mask (≥ 3 usable lights), albedo > 0
+and finite, and, with ``exclude_rejected``, no observation rejected as shadow or saturated highlight (the PS
+``n_lights`` below the most any pixel used): the albedo of such a pixel rests on fewer lights, and a cast shadow
+or a highlight left in the others biases it.
+
+Colour correction: the calibration's ColorChecker CCM is never applied to the images photometric stereo
+uses (it mixes the channels' shading, :mod:`napari_skinps.calibration.file`), so it is applied here, to the
+albedo (H, W, 3), when the reconstruction's calibration holds one: the albedo is then in the chart's linear
+sRGB. A linear CCM (the default "Cheung 2004" with 3 terms) commutes with the albedo's overall scale; a
+polynomial one does not, and assumes the albedo is in the units the chart photograph was.
+"""
+
+from __future__ import annotations
+
+import os
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from .errors import PigmentationError
+
+__all__ = ["AlbedoInput", "albedo_input", "optical_density"]
+
+RGB = ("red", "green", "blue")
+
+
+@dataclass(frozen=True, eq=False)
+class AlbedoInput:
+    """What the analysis runs on.
+
+    Attributes
+    ----------
+    albedo : (H, W, 3) float32 ndarray
+        Red, green, blue albedo (0 outside ``mask``).
+    mask : (H, W) bool ndarray
+        Valid pixels (module docstring).
+    pixel_size_mm : float or None
+    source : str or None
+        The folder read, or None for an in-memory reconstruction.
+    colour_corrected : bool
+    excluded : dict
+        Pixels left out and why: ``"ps_mask"``, ``"shadow_or_highlight"``, ``"albedo"`` (≤ 0 after correction).
+    notes : list of str
+        E.g. a calibration named but not found.
+    """
+
+    albedo: np.ndarray
+    mask: np.ndarray
+    pixel_size_mm: float | None
+    source: str | None = None
+    colour_corrected: bool = False
+    excluded: dict = field(default_factory=dict)
+    notes: list = field(default_factory=list)
+
+
+def _per_channel(rec):
+    """``(albedo dict, ps masks dict, n_lights dict or None, pixel size, source, calibration record)``."""
+    from ..interreflection.correction import albedo_from_reconstruction
+
+    if isinstance(rec, (str, os.PathLike)):
+        from ..io.results import read_reconstruction
+
+        rec = read_reconstruction(rec)
+    missing = [c for c in RGB if c not in rec.channels]
+    where = str(getattr(rec, "path", "the reconstruction"))
+    if missing:
+        raise PigmentationError(f"{where}: no {', '.join(missing)} channel; chromophore maps need red, green and "
+                                f"blue (it has {', '.join(rec.channels) or 'none'})")
+    if hasattr(rec, "masks"):  # a saved folder
+        import tifffile
+
+        albedo = albedo_from_reconstruction(rec)
+        if albedo is None:
+            raise PigmentationError(f"{where}: no red/green/blue albedo.tif; reconstruct again to write them")
+        files = [rec.path / c / "n_lights.tif" for c in RGB]
+        n_lights = {c: tifffile.imread(f) for c, f in zip(RGB, files)} if all(f.is_file() for f in files) else None
+        return (albedo, {c: rec.masks[c] for c in RGB}, n_lights, rec.pixel_size_mm, str(Path(rec.path).resolve()),
+                rec.report.get("calibration"))
+    return ({c: np.asarray(rec[c].albedo, np.float32) for c in RGB}, {c: rec[c].mask for c in RGB},
+            {c: rec[c].normal_map.n_lights for c in RGB}, rec.pixel_size_mm, None,
+            rec.acquisition.metadata.extra.get("calibration_applied"))
+
+
+def _colour_correction(record, source, calibration):
+    """``(ColourCorrection or None, note or None)``: an explicit ``calibration`` (path or Calibration), else the
+    one the reconstruction's calibration record names, unless its CCM was already applied to the images."""
+    from ..calibration.file import Calibration, read_calibration
+
+    if calibration is None:
+        if not record or "colour_correction" in (record.get("steps") or ()):
+            return None, None  # no calibration, or the images (hence the albedo) are colour-corrected already
+        ref = record.get("reference") or ""
+        candidates = [Path(ref)] + ([Path(source).parent / Path(ref).name] if source else [])
+        found = next((p for p in candidates if ref and p.is_file()), None)
+        if found is None:
+            return None, (f"the reconstruction's calibration {ref!r} was not found: the albedo is not colour-"
+                          "corrected (pass the calibration file to use its ColorChecker matrix)") if ref else None
+        calibration = found
+    cal = calibration if isinstance(calibration, Calibration) else read_calibration(calibration)
+    return cal.colour_correction, None
+
+
+def albedo_input(reconstruction, *, exclude_rejected: bool = True, colour_correction: bool = True,
+                 calibration=None) -> AlbedoInput:
+    """The red, green, blue albedo and valid pixels of a reconstruction.
+
+    Parameters
+    ----------
+    reconstruction : Reconstruction, SavedReconstruction or path
+        In memory (:func:`~napari_skinps.reconstruction.pipeline.reconstruct`) or a ``skinps reconstruct``
+        output folder; needs red, green and blue.
+    exclude_rejected : bool
+        Leave out pixels where PS rejected an observation (shadow, highlight).
+    colour_correction : bool
+        Apply the ColorChecker matrix of the calibration when there is one (module docstring).
+    calibration : path or Calibration, optional
+        The calibration whose matrix to apply (default: the one the reconstruction records).
+
+    Raises
+    ------
+    PigmentationError
+        A channel or the albedo missing, shapes that disagree, no valid pixel.
+    """
+    albedo, masks, n_lights, ps, source, record = _per_channel(reconstruction)
+    where = source or "the reconstruction"
+    shapes = {np.shape(albedo[c]) for c in RGB} | {np.shape(masks[c]) for c in RGB}
+    if len(shapes) != 1 or len(next(iter(shapes))) != 2:
+        raise PigmentationError(f"{where}: the red, green and blue albedo and masks must be one (H, W) shape, got "
+                                f"{sorted(shapes)}")
+    ps_mask = np.logical_and.reduce([np.asarray(masks[c], bool) for c in RGB])
+    mask = ps_mask.copy()
+    for c in RGB:  # per channel (H, W): no (H, W, 3) temporaries
+        a = np.asarray(albedo[c])
+        mask &= (a > 0) & (a < np.inf)
+    excluded = {"ps_mask": int((~ps_mask).sum())}
+    if exclude_rejected and n_lights is not None:
+        most = max(int(np.asarray(n_lights[c]).max()) for c in RGB)  # every light (outside the PS mask: 0)
+        full = np.logical_and.reduce([np.asarray(n_lights[c]) >= most for c in RGB])
+        excluded["shadow_or_highlight"] = int((mask & ~full).sum())
+        mask &= full
+    rho = np.stack([albedo[c] for c in RGB], axis=-1).astype(np.float32, copy=False)
+    notes, corrected = [], False
+    if colour_correction:
+        ccm, note = _colour_correction(record, source, calibration)
+        if note:
+            notes.append(note)
+        if ccm is not None:
+            from ..calibration.colour_correction import apply_colour_correction
+
+            out = np.zeros_like(rho)
+            out[mask] = apply_colour_correction(rho[mask], ccm).astype(np.float32)
+            rho, corrected = out, True
+            ok = mask & (rho > 0).all(axis=-1)
+            excluded["albedo"] = int((mask & ~ok).sum())
+            mask = ok
+    if not mask.any():
+        raise PigmentationError(f"{where}: no valid pixel (inside the PS masks, albedo > 0"
+                                + (", no shadow or highlight rejected" if exclude_rejected else "") + ")")
+    rho = np.where(mask[..., None], rho, np.float32(0))
+    return AlbedoInput(rho, mask, ps, source, corrected, excluded, notes)
+
+
+def optical_density(albedo, mask=None, *, planes: bool = False):
+    """``−ln ρ`` per channel, float32, NaN outside ``mask`` (default: where every channel is > 0 and finite).
+
+    Returns (H, W, 3), or with ``planes`` a list of three contiguous (H, W) planes (what the analysis projects:
+    three planes times a (3, 3) matrix is ~3× faster than an ``(N, 3) @ (3, 3)`` product).
+    """
+    rho = np.asarray(albedo, dtype=np.float32)
+    if rho.ndim != 3 or rho.shape[-1] != 3:
+        raise PigmentationError(f"albedo must be (H, W, 3) red, green, blue, got shape {rho.shape}")
+    ok = (rho > 0).all(axis=-1) & np.isfinite(rho).all(axis=-1) if mask is None else np.asarray(mask, bool)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        out = [-np.log(np.where(ok, rho[..., c], np.float32(np.nan))) for c in range(3)]
+    return out if planes else np.stack(out, axis=-1)
