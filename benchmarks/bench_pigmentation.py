@@ -72,7 +72,11 @@ def main(argv=None) -> int:
     for label, fn in (("plain numpy reference (OD + fixed-vector projection)", lambda: reference(rec)),
                       ("`run_pigmentation`, method fixed", lambda: run_pigmentation(rec, PigmentationSettings(
                           method="fixed"))),
-                      ("`run_pigmentation`, method ica (default)", lambda: run_pigmentation(rec))):
+                      ("`run_pigmentation`, method ica (default: 1 px low-pass, interreflection correction)",
+                       lambda: run_pigmentation(rec)),
+                      ("`run_pigmentation`, plain ica (`smoothing_px=0, interreflection_correction=False`)",
+                       lambda: run_pigmentation(rec, PigmentationSettings(smoothing_px=0,
+                                                                          interreflection_correction=False)))):
         rows.append((label, *timed(fn, args.repeats)))
     res = run_pigmentation(rec)
     ok = res.mask

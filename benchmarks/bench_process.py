@@ -79,8 +79,19 @@ REFERENCE = textwrap.dedent('''
 ''')
 
 
-#: what ``skinps reconstruct`` does (load, reconstruct, write with figures), by the library, without the CLI parser
+#: what ``skinps reconstruct`` does (load, reconstruct writing each channel as it is done, figures), by the library,
+#: without the CLI parser
 NO_PARSER = textwrap.dedent('''
+    import sys
+    from napari_skinps.io.native import load_acquisition
+    from napari_skinps.reconstruction.pipeline import reconstruct_to_folder
+
+    acq = load_acquisition(sys.argv[1]).with_pixel_size(float(sys.argv[3]))
+    reconstruct_to_folder(acq, None, sys.argv[2], source=sys.argv[1], inputs=(sys.argv[1],))
+''')
+
+#: the in-memory API the dock and studies use: ``reconstruct`` (every channel held) then ``write_reconstruction``
+IN_MEMORY = textwrap.dedent('''
     import sys
     from napari_skinps.io.figures import write_figures
     from napari_skinps.io.native import load_acquisition
@@ -89,6 +100,16 @@ NO_PARSER = textwrap.dedent('''
     acq = load_acquisition(sys.argv[1]).with_pixel_size(float(sys.argv[3]))
     write_reconstruction(reconstruct(acq), sys.argv[2], source=sys.argv[1], inputs=(sys.argv[1],),
                          figures=write_figures)
+''')
+
+#: peak of the allocations traced by tracemalloc (numpy reports to it) from before the input is read to the end:
+#: NO_PARSER or IN_MEMORY (argv[4]); prints the peak in bytes. Deterministic, unlike the RSS (allocator, imports).
+TRACED = textwrap.dedent('''
+    import sys, tracemalloc
+    import numpy, scipy.fft, cv2, tifffile  # imported before tracing, as in the interpreter baseline
+    tracemalloc.start()
+    exec(sys.argv[4])
+    print(tracemalloc.get_traced_memory()[1])
 ''')
 
 
@@ -220,6 +241,8 @@ def main(argv=None) -> int:
                 lambda o: [sys.executable, str(work / "reference.py"), acq, o, f"{px}"],
             "(a) by the library, without the CLI parser and its command-module imports (diagnostic)":
                 lambda o: [sys.executable, "-c", NO_PARSER, acq, o, f"{px}"],
+            "(d) in memory: `reconstruct()` then `write_reconstruction()` with figures (the dock's and studies' API)":
+                lambda o: [sys.executable, "-c", IN_MEMORY, acq, o, f"{px}"],
             "python + numpy, scipy.fft, cv2, tifffile imported (no work)":
                 lambda o: [sys.executable, "-c", "import numpy, scipy.fft, cv2, tifffile"],
         }
@@ -249,6 +272,12 @@ def main(argv=None) -> int:
                     rss.setdefault(("size", label), size)
             print(f"round {i + 1}/{args.repeats}: " + ", ".join(f"{t[-1]:.2f} s" for t in times.values()),
                   flush=True)
+        traced = {}  # MiB; one run each (deterministic)
+        for label, code in (("(a) `skinps reconstruct` (by the library, channel by channel)", NO_PARSER),
+                            ("(d) in memory, then written", IN_MEMORY)):
+            out = subprocess.run([sys.executable, "-c", TRACED, acq, str(work / f"traced_{len(traced)}"), f"{px}",
+                                  code], check=True, capture_output=True, text=True).stdout
+            traced[label] = int(out.split()[-1]) / 2**20
         height_file = work / "out_0_0" / "red" / "height.tif"
         enc = [("this environment", *row) for row in child_encodings(height_file, None)]
         if args.codecs_path:
@@ -285,8 +314,8 @@ def main(argv=None) -> int:
         size = rss.get(("size", k))
         lines.append(f"| {k} | {med[k]:.2f} | {min(times[k]):.2f} – {max(times[k]):.2f} | {mcpu[k]:.2f} | "
                      f"{statistics.median(rss[k]):.0f} | {'—' if size is None else f'{size:.1f}'} |")
-    base_rss = statistics.median(rss[keys[4]])
-    peak_a = statistics.median(rss[keys[0]])
+    base_rss = statistics.median(rss[keys[5]])
+    peak_a, peak_d = statistics.median(rss[keys[0]]), statistics.median(rss[keys[4]])
     lines += [
         "",
         f"Ratio (a)/(c) = **{ratio_a:.2f}×** wall, **{mcpu[keys[0]] / mcpu[keys[2]]:.2f}×** CPU (target ≤ 1.0×, "
@@ -294,7 +323,15 @@ def main(argv=None) -> int:
         f"the parser's imports / (c) = {med[keys[3]] / med[keys[2]]:.2f}×. "
         f"Peak memory of (a): {peak_a:.0f} MiB = {peak_a / in_mib:.1f}× the uint16 input, "
         f"{(peak_a - base_rss) / in_mib:.1f}× above the {base_rss:.0f} MiB of an interpreter that only imports "
-        f"numpy, scipy.fft, cv2 and tifffile (target ≤ 4×).",
+        f"numpy, scipy.fft, cv2 and tifffile (target ≤ 4×); (d), every channel held in memory: {peak_d:.0f} MiB = "
+        f"{(peak_d - base_rss) / in_mib:.1f}× above that interpreter.",
+        "",
+        "Traced allocations (tracemalloc started after importing numpy, scipy.fft, cv2, tifffile, before reading the "
+        "input, so the input and our own imports count; one run each):",
+        "",
+        "| path | traced peak (MiB) | × the uint16 input |",
+        "| --- | ---: | ---: |",
+        *[f"| {k} | {v:.1f} | {v / in_mib:.2f}× |" for k, v in traced.items()],
         "",
         f"Figures written by (a): {', '.join(figs)} ({fig_kib:.0f} KiB in all). Outputs of (a) and (c) differ: "
         "(a) also writes albedo, lights used, mask, report and figures.",

@@ -78,7 +78,8 @@ def test_the_truths_are_independent(scene):
 
 
 def test_maps_match_their_truth_on_published_skin(published, scene):
-    # measured: ica 0.970 / 0.995 (cross −0.02, 0.07). (Before review this scene had maps of more than the
+    # measured: ica 0.991 / 0.998 (cross −0.03, 0.08; without the low-pass and interreflection correction 0.970 /
+    # 0.995). (Before review this scene had maps of more than the
     # generator's contrast, variation 0.5 and 6 nevi, on seed 3: with them seed 4 gives melanin 0.924.)
     res = run_pigmentation(published[1], PigmentationSettings(method="ica"))
     _check_separation(res, scene[1])
@@ -87,7 +88,7 @@ def test_maps_match_their_truth_on_published_skin(published, scene):
 
 def test_fixed_vectors_are_an_approximation(published, scene):
     """The published vectors on skin rendered with the published spectra miss the target (the LED bands' average
-    bends −ln ρ): measured melanin 0.937 (cross with blood −0.21), haemoglobin 0.995; ICA does better."""
+    bends −ln ρ): measured melanin 0.959 (cross with blood −0.22), haemoglobin 0.999; ICA does better."""
     fixed = run_pigmentation(published[1], PigmentationSettings(method="fixed"))
     ica = run_pigmentation(published[1], PigmentationSettings(method="ica"))
     maps, m = scene[1], fixed.mask
@@ -97,7 +98,7 @@ def test_fixed_vectors_are_an_approximation(published, scene):
 
 @pytest.mark.parametrize("seed", [4, 11])
 def test_ica_on_other_skins(seed):
-    # other reliefs and maps of the same generator; measured melanin 0.983, 0.968, haemoglobin 0.993, 0.989
+    # other reliefs and maps of the same generator; measured melanin 0.997, 0.992, haemoglobin 0.999, 0.986
     h, maps, _ = _scene(seed)
     sk = render_pigmented_skin(h, pixel_size_mm=PS, light_dirs=light_ring(4, 40, 45), maps=maps, seed=5,
                                subsurface=False, bit_depth=16)
@@ -114,21 +115,24 @@ def _perturbed(k):
 
 @pytest.mark.parametrize("k", range(len(PERTURBED)))
 def test_ica_does_not_need_the_absorption_vectors(k):
-    """What ICA reaches with vectors ±20 % off (measured melanin 0.925, 0.942, 0.971, 0.987; haemoglobin ≥ 0.985;
-    |cross| ≤ 0.09): above 0.9 on every skin; the fixed vectors on the first: melanin 0.35, −0.90 with blood."""
+    """What plain ICA (no low-pass, no interreflection correction) reaches with vectors ±20 % off (measured melanin
+    0.925, 0.942, 0.971, 0.987; haemoglobin ≥ 0.985; |cross| ≤ 0.09): above 0.9 on every skin; the fixed vectors
+    on the first: melanin 0.35, −0.92 with blood."""
     rec, maps = _perturbed(k)
-    _check_separation(run_pigmentation(rec, PigmentationSettings(method="ica")), maps, own=0.9)
+    _check_separation(run_pigmentation(rec, PigmentationSettings(method="ica", smoothing_px=0,
+                                                                        interreflection_correction=False)),
+                      maps, own=0.9)
     if k == 0:  # the same skin defeats the published vectors: melanin mixed with blood
         fixed = run_pigmentation(rec, PigmentationSettings(method="fixed"))
         assert _r(fixed.melanin, maps.melanin, fixed.mask) < 0.8
 
 
-@pytest.mark.parametrize("k", [pytest.param(0, marks=pytest.mark.xfail(strict=True, reason="target missed: 0.925")),
-                               pytest.param(1, marks=pytest.mark.xfail(strict=True, reason="target missed: 0.942")),
-                               2, 3])
+@pytest.mark.parametrize("k", range(len(PERTURBED)))
 def test_ica_perturbed_vectors_reach_the_target(k):
-    """The issue's target (≥ 0.95 with vectors ±20 %) on ordinary skin: met on 2 of the 4 skins (docs); the two
-    others miss it by camera noise (noise-free renders: 0.988, 0.971)."""
+    """The issue's target (≥ 0.95 with vectors ±20 %) with the defaults (1 px low-pass of the density, interreflection
+    correction): measured melanin 0.992, 0.970, 0.993, 0.993, haemoglobin ≥ 0.992, |cross| ≤ 0.09. Plain ICA gives
+    0.925 and 0.942 on the first two: the camera noise the unmixing amplifies (noise-free renders 0.988, 0.971);
+    the low-pass alone 0.981, 0.969."""
     rec, maps = _perturbed(k)
     _check_separation(run_pigmentation(rec, PigmentationSettings(method="ica")), maps)
 
@@ -138,21 +142,29 @@ def test_maps_are_shading_free(published, scene):
     res = run_pigmentation(published[1], PigmentationSettings())
     m = res.mask
     for est, truth in ((res.melanin, maps.melanin), (res.haemoglobin, maps.haemoglobin)):
-        assert abs(_r(est, hp, m)) <= 0.1                          # measured −0.023, −0.023
+        assert abs(_r(est, hp, m)) <= 0.1                          # measured +0.026, +0.004
         assert abs(_r(est, hp, m) - _r(truth, hp, m)) <= 0.05      # beyond the truth's own
 
 
-@pytest.mark.xfail(strict=True, reason="faint pigmentation: the maps take the relief's shading (r −0.17)")
 def test_faint_pigmentation_is_shading_free():
-    """Skin with little pigment contrast (variation 0.15, no nevi, red albedo SD/mean 2 %): measured melanin r 0.78
-    with its truth and −0.17 with the relief's high-pass — the shading PS leaves in the albedo is as large as the
-    pigment signal (docs/pigmentation.md)."""
+    """Skin with little pigment contrast (variation 0.15, no nevi, red albedo SD/mean 2 %). Interreflection raises
+    the PS albedo in grooves by 1 + kρ per channel, an OD shift along the albedo ρ, 9° from melanin's direction:
+    without the correction melanin correlates −0.195 with the relief's high-pass (truth −0.048; plain ICA −0.17,
+    r 0.78 with its truth). Measured with it: −0.027 and +0.073 (truths −0.048, +0.065), melanin 0.963,
+    haemoglobin 0.997, cross ≤ 0.14."""
     h, _, hp = _scene(SEED)
     maps = chromophore_maps((N, N), pixel_size_mm=PS, seed=SEED, variation=0.15, n_nevi=0, n_erythema=2)
     sk = render_pigmented_skin(h, pixel_size_mm=PS, light_dirs=light_ring(4, 40, 45), maps=maps, seed=5,
                                subsurface=False, bit_depth=16)
-    res = run_pigmentation(reconstruct(sk.acquisition, channels=RGB))
-    assert abs(_r(res.melanin, hp, res.mask)) <= 0.1 and abs(_r(res.haemoglobin, hp, res.mask)) <= 0.1
+    rec = reconstruct(sk.acquisition, channels=RGB)
+    res = run_pigmentation(rec)
+    m = res.mask
+    for est, truth in ((res.melanin, maps.melanin), (res.haemoglobin, maps.haemoglobin)):
+        assert abs(_r(est, hp, m)) <= 0.1 and abs(_r(est, hp, m) - _r(truth, hp, m)) <= 0.05
+    _check_separation(res, maps)
+    assert res.corrections["interreflection"]["unexplained_grey_rms_od"] > 0
+    uncorrected = run_pigmentation(rec, PigmentationSettings(interreflection_correction=False))
+    assert _r(uncorrected.melanin, hp, m) < -0.15                  # what the correction removes
 
 
 def test_ica_is_deterministic(published):
@@ -186,11 +198,13 @@ def test_colour_correction_from_the_calibration(published):
     from napari_skinps.calibration.file import Calibration
 
     # a diagonal CCM scales each channel: OD shifts by −ln(gain), the ICA directions stay, the maps shift by a
-    # constant that the published geometry gives
+    # constant that the published geometry gives (without the interreflection correction, which uses the albedo's
+    # colour, i.e. the gains, by design)
     gains = np.array([0.8, 1.0, 1.25])
     cal = Calibration(colour_correction=ColourCorrection(np.diag(gains), "Cheung 2004", {"terms": 3}))
-    plain = run_pigmentation(published[1], PigmentationSettings())
-    corrected = run_pigmentation(published[1], PigmentationSettings(), calibration=cal)
+    settings = PigmentationSettings(interreflection_correction=False)
+    plain = run_pigmentation(published[1], settings)
+    corrected = run_pigmentation(published[1], settings, calibration=cal)
     assert corrected.colour_corrected and not plain.colour_corrected
     from napari_skinps.pigmentation.vectors import plane_basis
 
@@ -237,8 +251,10 @@ def test_cli_end_to_end(published, tmp_path, capsys):
     assert report["vectors"]["method"] == "ica"
     # the same folder again needs --overwrite; the fixed method then replaces it
     assert cli.main(["pigmentation", str(rec_dir), "-o", str(out), "-q"]) == 1
-    assert cli.main(["pigmentation", str(rec_dir), "-o", str(out), "--method", "fixed", "--overwrite", "-q"]) == 0
-    assert json.loads((out / "pigmentation.json").read_text())["vectors"]["method"] == "fixed"
+    assert cli.main(["pigmentation", str(rec_dir), "-o", str(out), "--method", "fixed", "--overwrite", "-q",
+                     "--smoothing-px", "0", "--no-interreflection-correction"]) == 0
+    report = json.loads((out / "pigmentation.json").read_text())
+    assert report["vectors"]["method"] == "fixed" and report["corrections"] == {"smoothing_px": 0.0}
     # never into the input
     assert cli.main(["pigmentation", str(rec_dir), "-o", str(rec_dir / "pig"), "-q"]) == 1
 
@@ -247,6 +263,8 @@ def test_bad_input(published, tmp_path, capsys):
     rec = published[1]
     with pytest.raises(PigmentationError, match="method 'pca' is unknown"):
         PigmentationSettings(method="pca")
+    with pytest.raises(PigmentationError, match="smoothing_px must be between 0 and 50"):
+        PigmentationSettings(smoothing_px=-1)
     with pytest.raises(PigmentationError, match="unknown chromophore"):
         PigmentationSettings(thresholds={"carotene": 0.1})
     with pytest.raises(PigmentationError, match="no blue channel"):

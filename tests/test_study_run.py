@@ -308,3 +308,14 @@ def test_compare_refuses_raw_acquisitions_saying_what_to_give(small_study, capsy
     err = capsys.readouterr().err
     assert "V0.skinps.tif: a raw acquisition" in err and "study folder" in err and "skinps reconstruct" in err
     assert "--height-unit" not in err and not (manifest.parent / "pair").exists()
+
+
+def test_thread_workers_are_not_paused_by_the_host_process_memory():
+    """Thread workers share the test process: a per-worker memory limit measured on the whole process paused them
+    (every study task then waited for ever once the process had grown past 80 % of the limit, as in a full CI run)."""
+    from napari_skinps.study.run import dask_client
+
+    with dask_client(workers=1, processes=False, memory_limit="1MiB") as client:  # far below this process's size
+        limits = client.run(lambda dask_worker: dask_worker.memory_manager.memory_limit)
+        assert list(limits.values()) == [None]  # no limit: the memory monitor can never pause them
+        assert client.submit(sum, [1, 2, 3]).result(timeout=120) == 6

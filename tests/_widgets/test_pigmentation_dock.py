@@ -45,7 +45,8 @@ def test_maps_over_the_relief_with_roi_statistics(make_napari_viewer, qtbot, ski
     dock = PigmentationWidget(viewer)
     viewer.window.add_dock_widget(dock, name="Pigmentation", area="right")
     assert dock.source.value is not None and dock.source.value[0] is rec
-    assert dock.method.value == "ica"                                   # the settings' default
+    assert dock.method.value == "ica"                                   # the settings' defaults
+    assert dock.smoothing_px.value == 1.0 and dock.interreflection.value is True
     dock.rois.value = viewer.layers["regions"]
     _click_run(qtbot, dock)
     mel, hb = viewer.layers["melanin"], viewer.layers["haemoglobin"]
@@ -74,7 +75,9 @@ def test_maps_over_the_relief_with_roi_statistics(make_napari_viewer, qtbot, ski
     assert nonblank(shot, min_colours=20)
     # again with the fixed vectors: the same layers are updated, not duplicated
     dock.method.value = "fixed"
+    dock.smoothing_px.value, dock.interreflection.value = 0.0, False
     _click_run(qtbot, dock)
+    assert dock.result.corrections == {"smoothing_px": 0.0}           # the dock's fields reach the run
     assert [ly.name for ly in viewer.layers].count("melanin") == 1
     assert viewer.layers["melanin"].metadata["method"] == "fixed"
 

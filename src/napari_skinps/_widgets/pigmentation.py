@@ -14,7 +14,7 @@ or the whole map. Choices come from :data:`~napari_skinps.pigmentation.vectors.V
 from __future__ import annotations
 
 import numpy as np
-from magicgui.widgets import ComboBox, Container, FloatSpinBox, Label, ProgressBar, PushButton, Table
+from magicgui.widgets import CheckBox, ComboBox, Container, FloatSpinBox, Label, ProgressBar, PushButton, Table
 from napari.qt.threading import create_worker
 from qtpy.QtWidgets import QWidget
 
@@ -83,6 +83,13 @@ class PigmentationWidget(WorkerDockMixin, QWidget):
                                          min=-10.0, max=10.0, step=0.5,
                                          tooltip="'area > threshold' counts pixels above the whole map's mean + "
                                                  "this many SD")
+        self.smoothing_px = FloatSpinBox(label="low-pass σ (px)", value=_DEFAULTS.smoothing_px, min=0.0, max=50.0,
+                                         step=0.5, tooltip="Gaussian low-pass of the optical density against "
+                                                           "camera noise, inside the mask; 0: none")
+        self.interreflection = CheckBox(text="interreflection correction",
+                                        value=_DEFAULTS.interreflection_correction,
+                                        tooltip="remove the colour shift light bouncing in wrinkles leaves in "
+                                                "the albedo (it reads as less melanin in grooves)")
         self.rois = ComboBox(label="ROIs (shapes)", choices=self._shapes_choices, nullable=True,
                              tooltip="each shape is one region of the table; empty: the whole map")
         self.run_button = PushButton(text="Compute maps")
@@ -95,7 +102,8 @@ class PigmentationWidget(WorkerDockMixin, QWidget):
         self.error.native.setStyleSheet("color: #e05050")
         for label in (self.status, self.error):
             label.native.setWordWrap(True)
-        self._form = Container(widgets=[self.source, self.method, self.threshold_sd, self.rois, self.run_button,
+        self._form = Container(widgets=[self.source, self.method, self.threshold_sd, self.smoothing_px,
+                                        self.interreflection, self.rois, self.run_button,
                                         self.table, self.progress, self.status, self.error])
         layout = scrolled_layout(self)
         layout.addWidget(self._form.native)
@@ -125,7 +133,9 @@ class PigmentationWidget(WorkerDockMixin, QWidget):
         self.run_button.enabled = self.worker is None
 
     def settings(self) -> PigmentationSettings:
-        return PigmentationSettings(method=self.method.value, threshold_sd=self.threshold_sd.value)
+        return PigmentationSettings(method=self.method.value, threshold_sd=self.threshold_sd.value,
+                                    smoothing_px=self.smoothing_px.value,
+                                    interreflection_correction=self.interreflection.value)
 
     # ------------------------------------------------------------------ run
     def run(self, *_):

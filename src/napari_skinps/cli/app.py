@@ -262,8 +262,7 @@ def _check_job_memory(path: Path, args) -> None:
 
 
 def _run_reconstruction(acq, args, source: str, inputs=()) -> int:
-    from ..io.figures import write_figures
-    from ..reconstruction.pipeline import ReconstructionSettings, reconstruct, summary_text, write_reconstruction
+    from ..reconstruction.pipeline import ReconstructionSettings, reconstruct_to_folder, summary_text
 
     progress = Progress(args.quiet)
     dark = {} if args.dark_fraction is None else {"dark_fraction": args.dark_fraction}
@@ -274,11 +273,10 @@ def _run_reconstruction(acq, args, source: str, inputs=()) -> int:
     settings = ReconstructionSettings(channels=_channels(args), integrator=args.integrator, robust=args.robust,
                                       ps_method=args.ps_method, align=getattr(args, "align", False),
                                       **dark)
-    rec = reconstruct(acq, settings, progress=progress)
-    progress("writing outputs", 1.0)
-    out = write_reconstruction(rec, args.output, overwrite=args.overwrite, source=source, inputs=inputs,
-                               figures=None if args.no_figures else write_figures,
-                               include_provenance=args.include_provenance)
+    # each channel written as it is done: the peak memory holds one channel's maps, not all (issue 14)
+    rec, out = reconstruct_to_folder(acq, settings, args.output, progress=progress, overwrite=args.overwrite,
+                                     source=source, inputs=inputs, figures=not args.no_figures,
+                                     include_provenance=args.include_provenance)
     print(f"wrote {len(rec.results)} channel(s) to {out.resolve()}  (report: {out.resolve() / 'report.json'})")
     print(summary_text(rec))
     if rec.parameters.get("alignment"):

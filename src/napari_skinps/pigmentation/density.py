@@ -5,6 +5,8 @@ Public objects
 AlbedoInput      per-pixel red, green, blue albedo (colour-corrected when possible), valid mask, pixel size, notes.
 albedo_input     read it from a reconstruction (in memory, saved folder or its path).
 optical_density  ``−ln ρ`` per channel, NaN outside the mask.
+low_pass_density Gaussian low-pass of the density inside the mask (camera noise).
+remove_interreflection  the maps without the colour shift interreflection leaves in the PS albedo.
 
 Valid pixels (all channels): inside every channel's photometric-stereo mask (≥ 3 usable lights), albedo > 0
 and finite, and, with ``exclude_rejected``, no observation rejected as shadow or saturated highlight (the PS
@@ -28,7 +30,7 @@ import numpy as np
 
 from .errors import PigmentationError
 
-__all__ = ["AlbedoInput", "albedo_input", "optical_density"]
+__all__ = ["AlbedoInput", "albedo_input", "low_pass_density", "optical_density", "remove_interreflection"]
 
 RGB = ("red", "green", "blue")
 
@@ -182,3 +184,68 @@ def optical_density(albedo, mask=None, *, planes: bool = False):
     with np.errstate(divide="ignore", invalid="ignore"):
         out = [-np.log(np.where(ok, rho[..., c], np.float32(np.nan))) for c in range(3)]
     return out if planes else np.stack(out, axis=-1)
+
+
+def low_pass_density(planes, mask, sigma_px: float):
+    """Gaussian low-pass (σ ``sigma_px``) of each (H, W) density plane over the ``mask`` pixels only:
+    ``G*(p·w) / G*w`` (normalised convolution, Knutsson & Westin, CVPR 1993), so nothing from outside the mask
+    (NaN there) leaks in; NaN stays outside. ``sigma_px`` 0 returns ``planes``.
+
+    Why: camera noise is white and the 2×2 unmixing amplifies it (the chromophore directions are 20–30° apart),
+    while melanin and blood vary over many pixels (and subsurface scattering blurs them in real skin anyway).
+    """
+    if sigma_px <= 0:
+        return planes
+    from scipy.ndimage import gaussian_filter
+
+    norm = gaussian_filter(mask.astype(np.float32), sigma_px, truncate=3.0)
+    scale = np.where(mask, np.float32(1) / np.maximum(norm, np.float32(1e-6)), np.float32(np.nan))
+    return [gaussian_filter(np.where(mask, p, np.float32(0)), sigma_px, truncate=3.0) * scale for p in planes]
+
+
+def remove_interreflection(od, maps: dict, unmix, samples) -> tuple[np.ndarray, np.ndarray, dict]:
+    """Melanin and haemoglobin maps without the colour shift of one-bounce interreflection.
+
+    Light that bounced once off the wrinkle walls raises the PS albedo by a factor ``1 + k·ρ_c`` per channel
+    (the wall's albedo is the pixel's, to first order; k ≥ 0 is the geometry's form factor): the density
+    shifts by ``−k·ρ`` (``ln(1 + x) ≈ x``), a direction that is *not* grey (1, 1, 1) and whose plane part lies
+    within ~10° of melanin's (ρ is largest in red, melanin absorbs least there), so it reads as less melanin
+    in grooves. Its grey part ``−k·ρ·(1, 1, 1)/√3`` is in the grey map: the part of the grey map the two
+    pigments do not explain, ``g = grey − (a·melanin + b·haemoglobin + c)`` (a, b, c least squares over
+    ``samples``: pigment and geometry are independent), is read as ``−k·Σρ/√3``; ``k·ρ`` is then added back
+    to the density and unmixed. Assumes the grey error PS leaves is interreflection (specular and shadow
+    residues give other directions) and that the channels share one reflectance scale (equal light per
+    channel, or the ColorChecker matrix applied): an unknown gain per channel tilts ρ. k comes out per
+    pixel, from the colour alone (not from the relief).
+
+    Parameters
+    ----------
+    od : list of three (H, W) float32
+        Red, green, blue optical density (NaN outside the mask).
+    maps : dict
+        ``"melanin"``, ``"haemoglobin"`` and ``"residual"`` (the grey part ``OD·(1, 1, 1)/√3``) (H, W).
+    unmix : (2, 3) ndarray
+        OD → (melanin, haemoglobin).
+    samples : (N,) int ndarray
+        Flat indices of valid pixels to fit a, b, c on.
+
+    Returns
+    -------
+    melanin, haemoglobin : (H, W) float32
+    fit : dict
+        a, b, c and the RMS of g (OD).
+    """
+    mel, hb, grey = maps["melanin"], maps["haemoglobin"], maps["residual"]
+    design = np.stack([mel.ravel()[samples], hb.ravel()[samples], np.ones(len(samples))], -1).astype(np.float64)
+    (a, b, c), *_ = np.linalg.lstsq(design, grey.ravel()[samples].astype(np.float64), rcond=None)
+    g = grey - np.float32(a) * mel - np.float32(b) * hb - np.float32(c)
+    g_rms = float(np.sqrt(np.mean(g.ravel()[samples].astype(np.float64) ** 2)))
+    rho = [np.exp(-o) for o in od]  # the albedo's scale cancels: only its colour (direction) is used
+    # k·ρ_c = −g·√3·ρ_c / Σρ; its unmixing is Σ_c unmix[:, c]·k·ρ_c
+    k = g * (np.float32(-np.sqrt(3.0)) / (rho[0] + rho[1] + rho[2]))
+    u = np.asarray(unmix, np.float32)
+    shift = [k * (u[i, 0] * rho[0] + u[i, 1] * rho[1] + u[i, 2] * rho[2]) for i in range(2)]
+    return mel + shift[0], hb + shift[1], {"grey_per_melanin": round(float(a), 6),
+                                           "grey_per_haemoglobin": round(float(b), 6),
+                                           "grey_offset": round(float(c), 6),
+                                           "unexplained_grey_rms_od": round(g_rms, 6)}

@@ -3,7 +3,10 @@
 ``run_pigmentation(reconstruction, PigmentationSettings(), rois=None)`` reads the red, green, blue albedo of a
 reconstruction (:mod:`.density`), takes its optical density ``OD = −ln ρ``, projects it on the plane orthogonal
 to (1, 1, 1) (the shading direction), finds the melanin and haemoglobin directions there (:mod:`.vectors`:
-ICA or the published vectors) and solves each pixel for its two coordinates.
+ICA or the published vectors) and solves each pixel for its two coordinates. By default the density is first
+low-passed over 1 px inside the mask (camera noise, ``smoothing_px``) and the colour shift one-bounce
+interreflection leaves in the albedo is removed from the maps (``interreflection_correction``; both in
+:mod:`.density`, measured in docs/pigmentation.md).
 
 Units (relative): a map's value is the optical density (natural log) along its chromophore's *unit* direction in
 that plane, "OD" for short. It is proportional to the chromophore's concentration × path length, with a
@@ -68,11 +71,25 @@ class PigmentationSettings:
         Default threshold of "area above threshold": the whole map's mean + ``threshold_sd`` × its SD.
     thresholds : dict, optional
         ``{chromophore: value in OD}`` replacing that default (compare visits with one threshold).
+    smoothing_px : float
+        Gaussian σ (pixels) of the low-pass the optical density gets, inside the mask only (normalised
+        convolution), before the directions are estimated and the maps solved; 0 = none. Camera noise is white
+        and the unmixing amplifies it (the directions are ~20° apart); pigment fields are smooth. σ = 1 px
+        (FWHM 2.4 px) lifts melanin's correlation with its truth from 0.925 to 0.98 on the ±20 % skins
+        (docs/pigmentation.md "Noise").
+    interreflection_correction : bool
+        Remove the chromatic trace of interreflection from the maps: the grey (1, 1, 1) part of the density that
+        the two pigments do not explain is read as a one-bounce gain 1 + kρ per channel and its colour part,
+        along each pixel's albedo ρ, is added back (:func:`~napari_skinps.pigmentation.density.
+        remove_interreflection`). On faint pigment the melanin map's correlation with the relief's high-pass goes
+        from −0.20 to −0.03 (its truth: −0.05).
     random_state, max_samples, max_iter : int
         ICA: seed (the result is deterministic), pixels used at most (a fixed random subset), iterations.
     """
 
     method: str = "ica"
+    smoothing_px: float = 1.0
+    interreflection_correction: bool = True
     exclude_rejected: bool = True
     colour_correction: bool = True
     threshold_sd: float = 2.0
@@ -93,6 +110,8 @@ class PigmentationSettings:
             raise PigmentationError(f"thresholds: unknown chromophore(s) {bad}; valid are {list(CHROMOPHORES)}")
         if not all(np.isfinite(float(v)) for v in (self.thresholds or {}).values()):
             raise PigmentationError(f"thresholds must be finite numbers (OD), got {self.thresholds}")
+        if not (np.isfinite(self.smoothing_px) and 0 <= self.smoothing_px <= 50):
+            raise PigmentationError(f"smoothing_px must be between 0 and 50 pixels, got {self.smoothing_px}")
         if int(self.max_samples) < 100 or int(self.max_iter) < 1:
             raise PigmentationError("max_samples must be >= 100 and max_iter >= 1")
 
@@ -118,6 +137,9 @@ class PigmentationResult:
     notes : list of str
         Warnings (ROIs clipped, calibration not found, ICA not converged).
     timings_s : dict
+    corrections : dict
+        The density's low-pass σ and, with the interreflection correction, its fit (:func:`~napari_skinps.
+        pigmentation.density.remove_interreflection`).
     """
 
     melanin: np.ndarray
@@ -133,6 +155,7 @@ class PigmentationResult:
     excluded: dict = field(default_factory=dict)
     notes: list = field(default_factory=list)
     timings_s: dict = field(default_factory=dict)
+    corrections: dict = field(default_factory=dict)
 
     def map(self, chromophore: str) -> np.ndarray:
         """The map of ``"melanin"``, ``"haemoglobin"`` or ``"residual"``."""
@@ -195,7 +218,7 @@ def run_pigmentation(reconstruction, settings: PigmentationSettings = Pigmentati
         An ROI that is empty or outside the map.
     """
     from ..roi import roi_masks
-    from .density import albedo_input, optical_density
+    from .density import albedo_input, low_pass_density, optical_density, remove_interreflection
     from .vectors import VECTOR_METHODS, _subset, plane_basis
 
     if not isinstance(settings, PigmentationSettings):
@@ -209,6 +232,7 @@ def run_pigmentation(reconstruction, settings: PigmentationSettings = Pigmentati
         raise PigmentationError(f"{inp.source or 'the reconstruction'}: {int(mask.sum())} valid pixels; the "
                                 "analysis needs at least 100")
     od = optical_density(inp.albedo, mask, planes=True)            # 3 contiguous (H, W), NaN outside the mask
+    od = low_pass_density(od, mask, settings.smoothing_px)
     t1 = time.perf_counter()
     basis = plane_basis()
     valid = np.flatnonzero(mask.ravel())
@@ -223,6 +247,10 @@ def run_pigmentation(reconstruction, settings: PigmentationSettings = Pigmentati
     maps = {name: project[i, 0] * od[0] + project[i, 1] * od[1] + project[i, 2] * od[2]
             for i, name in enumerate(("melanin", "haemoglobin", "residual"))}
     inside = mask.ravel()
+    corrections = {"smoothing_px": float(settings.smoothing_px)}
+    if settings.interreflection_correction:
+        maps["melanin"], maps["haemoglobin"], corrections["interreflection"] = remove_interreflection(
+            od, maps, project[:2], valid)
     maps["residual"] -= np.float32(maps["residual"].ravel()[inside].mean(dtype=np.float64))
     notes = list(inp.notes)
     if vectors.details.get("converged") is False:
@@ -244,7 +272,7 @@ def run_pigmentation(reconstruction, settings: PigmentationSettings = Pigmentati
     return PigmentationResult(maps["melanin"], maps["haemoglobin"], maps["residual"], mask, vectors, stats,
                               inp.pixel_size_mm, settings, inp.source, inp.colour_corrected, inp.excluded, notes,
                               {"density": t1 - t0, "vectors": t2 - t1, "maps_and_statistics": t3 - t2,
-                               "total": t3 - t0})
+                               "total": t3 - t0}, corrections)
 
 
 def statistics_table(result: PigmentationResult) -> list[str]:
@@ -273,7 +301,7 @@ def pigmentation_report(result: PigmentationResult) -> dict:
             "pixel_size_mm": result.pixel_size_mm, "shape": list(result.mask.shape),
             "valid_pixels": int(result.mask.sum()), "excluded_pixels": result.excluded,
             "colour_corrected": result.colour_corrected, "vectors": result.vectors.to_dict(),
-            "statistics": result.statistics, "notes": result.notes,
+            "statistics": result.statistics, "corrections": result.corrections, "notes": result.notes,
             "timings_s": {k: round(v, 4) for k, v in result.timings_s.items()}}
 
 

@@ -13,4 +13,5 @@ Modules
     near_light_solver   The near-light PS solver: per-pixel lights from the height ↔ PS ↔ integration.
     photometric_stereo  Lambertian photometric stereo: surface normals and albedo from K images under known lights.
     pipeline            The reconstruction pipeline shared by the CLI and the napari dock: acquisition → per-channel ...
+    writing             Writing a reconstruction: the public output layout, at once or channel by channel.
 """

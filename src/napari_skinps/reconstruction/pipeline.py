@@ -8,25 +8,21 @@ ChannelResult           normals, albedo, height and timings of one colour channe
 Reconstruction          the results of every requested channel plus parameters, settings, timings.
 evaluate                errors against the acquisition's ground truth (angular, height RMS).
 summary_text            per-channel timings and errors as text (CLI output, dock results label).
-write_reconstruction    write the public output layout (see README "Output layout") atomically.
+write_reconstruction    write the public output layout (see README "Output layout") atomically (from ``writing``).
+reconstruct_to_folder   reconstruct and write channel by channel, ``skinps reconstruct`` (from ``writing``).
 resolve_integrator      what ``"auto"`` stands for on a mask.
 """
 
 from __future__ import annotations
 
 import dataclasses
-import json
-import os
-import platform
 import time
 from dataclasses import dataclass, field
-from pathlib import Path
 from typing import Callable
 
 import numpy as np
 
-from .. import __version__
-from ..acquisition import CHANNELS, DERIVED_GREY, Acquisition
+from ..acquisition import Acquisition
 from .integration import INTEGRATORS, IntegrationError, integrate
 from .photometric_stereo import NormalMap, PhotometricStereoError, _check_dark_fraction, photometric_stereo
 from ..validation.metrics import angular_error_deg, height_rms, relief
@@ -40,6 +36,7 @@ __all__ = [
     "ReconstructionSettings",
     "evaluate",
     "reconstruct",
+    "reconstruct_to_folder",
     "resolve_integrator",
     "summary_text",
     "write_reconstruction",
@@ -222,7 +219,7 @@ def _check_memory(acq: Acquisition, n_channels: int) -> None:
 
 
 def reconstruct(acq: Acquisition, settings: ReconstructionSettings | None = None, *,
-                progress: Progress | None = None, **options) -> Reconstruction:
+                progress: Progress | None = None, on_channel: Callable | None = None, **options) -> Reconstruction:
     """Photometric stereo and normal integration for each requested channel.
 
     Parameters
@@ -231,6 +228,10 @@ def reconstruct(acq: Acquisition, settings: ReconstructionSettings | None = None
     settings : ReconstructionSettings, optional
         How to reconstruct; default ``ReconstructionSettings()``.
     progress : callable(message, fraction), optional
+    on_channel : callable(ChannelResult, pixel_size_mm), optional
+        Called with each channel's result as soon as it is done; what it returns is kept in place of the result
+        (e.g. :func:`~napari_skinps.reconstruction.writing.reconstruct_to_folder` writes the channel and keeps a
+        summary, so that every channel's maps are not held at once). Its time is not in the timings.
     **options
         Fields of :class:`ReconstructionSettings` (``channels``, ``integrator``, ``ps_method``, ``robust``,
         ``dark_fraction``) replacing those of ``settings``: ``reconstruct(acq, integrator="lsq")`` works without
@@ -279,28 +280,19 @@ def reconstruct(acq: Acquisition, settings: ReconstructionSettings | None = None
 
         check_near_light(acq, settings.near_light)
         near_info = {}
+    t_hooks = 0.0
     for i, ch in enumerate(names):
         if settings.near_light is not None:
             report(f"{ch}: near-light photometric stereo", (2 * i) / n_steps)
-            results[ch], near_info[ch] = near_light_channel(acq, ch, settings)
-            continue
-        report(f"{ch}: photometric stereo", (2 * i) / n_steps)
-        t0 = time.perf_counter()
-        try:
-            nmap = photometric_stereo(acq.normalised_stack(ch), acq.light_dirs, mask=acq.mask, method=method,
-                                      saturated=acq.saturated(ch), dark_fraction=settings.dark_fraction, channel=ch)
-            if not nmap.mask.any():
-                raise PhotometricStereoError("no pixel has 3 usable lights (images too dark or saturated?)")
-            t1 = time.perf_counter()
-            used = resolve_integrator(settings.integrator, nmap.mask)
-            report(f"{ch}: integration ({used})", (2 * i + 1) / n_steps)
-            p, q = nmap.gradients()
-            height = integrate(p, q, method=used, mask=nmap.mask, pixel_size_mm=acq.pixel_size_mm)
-        except (PhotometricStereoError, IntegrationError) as exc:
-            raise type(exc)(f"channel {ch}: {exc}") from exc
-        t2 = time.perf_counter()
-        results[ch] = ChannelResult(ch, nmap, height, unit, {"photometric_stereo": t1 - t0, "integration": t2 - t1},
-                                    integrator=used)
+            res, near_info[ch] = near_light_channel(acq, ch, settings)
+        else:
+            res = _channel(acq, ch, settings, unit, lambda msg, k, i=i: report(msg, (2 * i + k) / n_steps))
+        if on_channel is not None:
+            t0 = time.perf_counter()
+            res = on_channel(res, acq.pixel_size_mm)
+            t_hooks += time.perf_counter() - t0
+        results[ch] = res
+        del res  # with on_channel, the full maps are freed before the next channel
     report("done", 1.0)
     params = {"channels": list(names), "integrator": settings.integrator,
               "integrators_used": {ch: r.integrator for ch, r in results.items()}, "ps_method": method,
@@ -311,8 +303,32 @@ def reconstruct(acq: Acquisition, settings: ReconstructionSettings | None = None
         from .near_light import leds_rows
 
         params["near_light"] = {"leds_x_y_z_dx_dy_dz_mu": leds_rows(settings.near_light), "channels": near_info}
-    return Reconstruction(results, acq.pixel_size_mm, params, {"total": time.perf_counter() - t_all}, source_acq,
+    return Reconstruction(results, acq.pixel_size_mm, params, {"total": time.perf_counter() - t_all - t_hooks},
+                          source_acq,
                           settings)
+
+
+def _channel(acq: Acquisition, ch: str, settings: ReconstructionSettings, unit: str, report) -> ChannelResult:
+    """Distant-light PS and integration of channel ``ch``; ``report(message, step)``, step 0 (PS) or 1.
+
+    A function of its own so that the channel's working arrays (stack, gradients) are freed on return."""
+    report(f"{ch}: photometric stereo", 0)
+    t0 = time.perf_counter()
+    try:
+        nmap = photometric_stereo(acq.normalised_stack(ch), acq.light_dirs, mask=acq.mask, method=settings.ps_method,
+                                  saturated=acq.saturated(ch), dark_fraction=settings.dark_fraction, channel=ch)
+        if not nmap.mask.any():
+            raise PhotometricStereoError("no pixel has 3 usable lights (images too dark or saturated?)")
+        t1 = time.perf_counter()
+        used = resolve_integrator(settings.integrator, nmap.mask)
+        report(f"{ch}: integration ({used})", 1)
+        p, q = nmap.gradients()
+        height = integrate(p, q, method=used, mask=nmap.mask, pixel_size_mm=acq.pixel_size_mm)
+    except (PhotometricStereoError, IntegrationError) as exc:
+        raise type(exc)(f"channel {ch}: {exc}") from exc
+    t2 = time.perf_counter()
+    return ChannelResult(ch, nmap, height, unit, {"photometric_stereo": t1 - t0, "integration": t2 - t1},
+                         integrator=used)
 
 
 def evaluate(rec: Reconstruction) -> dict[str, dict]:
@@ -381,105 +397,5 @@ def summary_text(rec: Reconstruction, errors: dict | None = None) -> str:
     return "\n".join(lines)
 
 
-def _versions() -> dict:
-    import importlib.metadata as md
-
-    out = {"napari-skinps": __version__, "python": platform.python_version()}
-    for pkg in ("numpy", "scipy", "scikit-image", "tifffile", "opencv-python-headless"):
-        try:
-            out[pkg] = md.version(pkg)
-        except md.PackageNotFoundError:
-            pass
-    return out
-
-
-_FIGURES = ("albedo.png", "normals.png", "height.png", "relief.png", "error.png")
-
-
-def _looks_like_output(folder: Path) -> bool:
-    """A folder written by :func:`write_reconstruction` (its report names us; only our entries inside)."""
-    try:
-        report = json.loads((folder / "report.json").read_text())
-    except (OSError, ValueError):
-        return False
-    known = {"report.json", *_FIGURES, *CHANNELS, DERIVED_GREY}
-    return "napari-skinps" in (report.get("software") or {}) and all(p.name in known for p in folder.iterdir())
-
-
-def _check_output_dir(out_dir: Path, *, overwrite: bool, protect) -> None:
-    from ..io.output import check_output_folder
-
-    check_output_folder(out_dir, overwrite=overwrite, inputs=protect,
-                        not_ours=lambda d: None if _looks_like_output(d) else "other files in it")
-
-
-def write_reconstruction(rec: Reconstruction, out_dir: str | os.PathLike, *, overwrite: bool = False,
-                         source: str = "", inputs=(), extra_report: dict | None = None,
-                         figures: Callable[[Reconstruction, Path], list[str]] | None = None,
-                         include_provenance: bool = False) -> Path:
-    """Write the public output layout into ``out_dir`` (see README "Output layout").
-
-    ``out_dir/<channel>/normals.npy`` (H, W, 3) float32, ``albedo.tif`` float32, ``height.tif`` float32 (pixel
-    size in the resolution tags, unit in its description), ``n_lights.tif`` uint16 (the TIFFs uncompressed),
-    ``mask.png``; ``out_dir/report.json``; with ``figures`` (e.g. :func:`napari_skinps.io.figures.write_figures`)
-    the PNGs it writes, named in the report. Everything is written into a temporary folder beside ``out_dir`` and renamed into
-    place at the end, so a failure leaves nothing half-written. Safety: a non-empty ``out_dir`` is refused
-    unless ``overwrite``; even then only a previous napari-skinps output folder is replaced (swapped out,
-    then deleted), never a folder holding anything else, one of ``inputs``, or the working/home folder.
-    ``report.json`` carries the export policy's metadata (subject ID, site, date, device, file names:
-    :mod:`napari_skinps.io.privacy`); ``include_provenance=True`` (``--include-provenance``) the full record.
-
-    Returns the resolved output folder.
-    """
-    import tifffile
-
-    from ..io.imagefile import write_image
-    from ..io.jsonio import json_text
-    from ..io.native import write_height_tiff
-    from ..io.output import output_folder
-    from ..io.privacy import export_calibration, export_metadata
-
-    out_dir = Path(out_dir).resolve()
-    _check_output_dir(out_dir, overwrite=overwrite, protect=inputs)  # before the work: fail fast
-    with output_folder(out_dir, overwrite=overwrite, inputs=inputs,
-                       not_ours=lambda d: None if _looks_like_output(d) else "other files in it") as tmp:
-        for ch, res in rec.results.items():
-            d = tmp / ch
-            d.mkdir()
-            # uncompressed: zlib saved ~8 % on these float maps at ~50× the write time (benchmarks/bench_process.py)
-            np.save(d / "normals.npy", np.asarray(res.normals, dtype=np.float32))
-            tifffile.imwrite(d / "albedo.tif", np.asarray(res.albedo, dtype=np.float32), photometric="minisblack")
-            write_height_tiff(d / "height.tif", res.height, pixel_size_mm=rec.pixel_size_mm, unit=res.height_unit,
-                              extra={"channel": ch, "integrator": res.integrator})
-            tifffile.imwrite(d / "n_lights.tif", np.asarray(res.normal_map.n_lights, dtype=np.uint16),
-                             photometric="minisblack")
-            write_image(d / "mask.png", res.mask.astype(np.uint8) * 255)
-        acq = rec.acquisition
-        report = {
-            "software": _versions(),
-            "created": time.strftime("%Y-%m-%dT%H:%M:%S%z"),
-            "input": {"source": source or acq.metadata.source, "shape": list(acq.shape),
-                      "n_lights": acq.n_lights, "channels": list(acq.channels), "dtype": str(acq.images.dtype),
-                      "pixel_size_mm": acq.pixel_size_mm,
-                      "metadata": export_metadata(acq.metadata, include_provenance=include_provenance)},
-            "parameters": rec.parameters,
-            "calibration": export_calibration(acq.metadata.extra.get("calibration_applied"),
-                                              include_provenance=include_provenance),
-            "height_unit": rec.parameters.get("height_unit"),
-            "timings_s": {"total": rec.timings_s.get("total"),
-                          **{ch: r.timings_s for ch, r in rec.results.items()}},
-            "channels": {ch: {"valid_pixels": int(r.mask.sum()),
-                              "height_range": [float(np.nanmin(r.height)), float(np.nanmax(r.height))],
-                              "mean_lights_used": float(r.normal_map.n_lights[r.mask].mean()),
-                              "integrator": r.integrator}
-                         for ch, r in rec.results.items()},
-            "errors_vs_ground_truth": evaluate(rec),
-            "relief_sigma_mm": RELIEF_SIGMA_MM,
-        }
-        if extra_report:
-            report.update(extra_report)
-        if figures is not None:
-            report["figures"] = figures(rec, tmp)
-        (tmp / "report.json").write_text(json_text(report), encoding="utf-8")
-    return out_dir
-
+# the writing half of the stage lives in writing.py; imported here so that ``pipeline.write_reconstruction`` works
+from .writing import _versions, reconstruct_to_folder, write_reconstruction  # noqa: E402, F401 (study.tables)

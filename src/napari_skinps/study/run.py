@@ -228,8 +228,11 @@ def dask_client(*, workers: int, scheduler: str | None = None, processes: bool =
         return
     with warnings.catch_warnings():  # no dashboard; its HTTP server's "port 8787 in use" would say otherwise
         warnings.filterwarnings("ignore", message="Port .* is already in use")
+        # thread workers share this process: dask would measure the whole process's memory against each
+        # worker's limit and pause them all (a hang) once the host process is big, so they get no limit
         cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=processes,
-                               memory_limit=memory_limit, dashboard_address=None, silence_logs=logging.ERROR)
+                               memory_limit=memory_limit if processes else 0, dashboard_address=None,
+                               silence_logs=logging.ERROR)
     with cluster, Client(cluster) as client:
         yield client
 

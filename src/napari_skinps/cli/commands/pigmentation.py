@@ -42,6 +42,13 @@ def add_parser(subparsers) -> None:
                         "default: the whole map)")
     p.add_argument("--threshold-sd", type=float, default=d.threshold_sd, metavar="K",
                    help=f"'area above threshold' uses the whole map's mean + K SD (default {d.threshold_sd:g})")
+    p.add_argument("--smoothing-px", type=float, default=d.smoothing_px, metavar="SIGMA",
+                   help=f"Gaussian low-pass σ (pixels) of the optical density against camera noise, inside the "
+                        f"mask; 0: none (default {d.smoothing_px:g})")
+    p.add_argument("--no-interreflection-correction", dest="interreflection_correction", action="store_false",
+                   default=d.interreflection_correction,
+                   help="keep the colour shift interreflection in wrinkles leaves in the albedo (corrected by "
+                        "default)")
     p.add_argument("--calibration", type=Path, default=None, metavar="CAL.json",
                    help="calibration whose ColorChecker matrix corrects the albedo (default: the reconstruction's)")
     p.add_argument("--keep-rejected", action="store_true",
@@ -61,7 +68,8 @@ def run(args) -> int:
         raise InputNotFoundError(f"{args.path}: no such reconstruction folder")
     out = check_pigmentation_output(args.output, overwrite=args.overwrite, inputs=[args.path])
     settings = PigmentationSettings(method=args.method, threshold_sd=args.threshold_sd,
-                                    exclude_rejected=not args.keep_rejected)
+                                    exclude_rejected=not args.keep_rejected, smoothing_px=args.smoothing_px,
+                                    interreflection_correction=args.interreflection_correction)
     say(f"pigmentation ({args.method}) of {args.path}")
     result = run_pigmentation(args.path, settings, rois=args.roi, calibration=args.calibration)
     for note in result.notes:
