@@ -1,4 +1,4 @@
-"""Benchmark: ``run_pigmentation`` at 1000² (ICA and fixed vectors) beside a plain numpy reference.
+"""Benchmark: ``run_pigmentation`` at 1000² (layered model, ICA, fixed vectors) beside a plain numpy reference.
 
 Target (issue 20): 1000² ≤ 0.5 s. The input is an in-memory reconstruction (R, G, B) of a 1000² pigmented render
 (``synthetic/chromophores``; 4 lights, 16-bit, specular and noise on). The reference is the least a script must
@@ -72,13 +72,15 @@ def main(argv=None) -> int:
     for label, fn in (("plain numpy reference (OD + fixed-vector projection)", lambda: reference(rec)),
                       ("`run_pigmentation`, method fixed", lambda: run_pigmentation(rec, PigmentationSettings(
                           method="fixed"))),
-                      ("`run_pigmentation`, method ica (default: 1 px low-pass, interreflection correction)",
-                       lambda: run_pigmentation(rec)),
+                      (("`run_pigmentation`, method layered (default: 1 px low-pass, interreflection direction "
+                        "left out)"), lambda: run_pigmentation(rec)),
+                      ("`run_pigmentation`, method ica (1 px low-pass, interreflection correction)",
+                       lambda: run_pigmentation(rec, PigmentationSettings(method="ica"))),
                       ("`run_pigmentation`, plain ica (`smoothing_px=0, interreflection_correction=False`)",
-                       lambda: run_pigmentation(rec, PigmentationSettings(smoothing_px=0,
+                       lambda: run_pigmentation(rec, PigmentationSettings(method="ica", smoothing_px=0,
                                                                           interreflection_correction=False)))):
         rows.append((label, *timed(fn, args.repeats)))
-    res = run_pigmentation(rec)
+    res = run_pigmentation(rec, PigmentationSettings(method="ica"))  # this render is ICA's Beer-Lambert model
     ok = res.mask
     r_m = np.corrcoef(res.melanin[ok], maps.melanin[ok])[0, 1]
     r_h = np.corrcoef(res.haemoglobin[ok], maps.haemoglobin[ok])[0, 1]
@@ -90,9 +92,11 @@ def main(argv=None) -> int:
     ref = rows[0][1]
     for label, med, best in rows:
         lines.append(f"| {label} | {1e3 * med:.0f} | {1e3 * best:.0f} | {med / ref:.2f}× |")
-    ica = rows[2][1]
+    default, ica = rows[2][1], rows[3][1]
     lines += ["", f"ICA steps (last run): {steps}; maps vs truth r = {r_m:.3f} (melanin), {r_h:.3f} (haemoglobin).",
-              "", f"Target ≤ 0.5 s: **{'met' if ica <= 0.5 else 'missed'}** ({1e3 * ica:.0f} ms median, ICA)."]
+              "", f"Target ≤ 0.5 s: **{'met' if max(default, ica) <= 0.5 else 'missed'}** ({1e3 * default:.0f} ms "
+              f"median, layered default; {1e3 * ica:.0f} ms, ICA). The layered model's tables (built once per "
+              "process, ~0.7 s) are in the warm-up run."]
     write_results(args.output, lines)
     return 0
 

@@ -250,7 +250,7 @@ def main(argv=None) -> int:
             rec_dir = str(work / "rec")
             subprocess.run(variants["(b) skinps reconstruct --no-figures"](rec_dir), check=True,
                            stdout=subprocess.DEVNULL)
-            variants["skinps measure (defaults, segmentation on), red channel"] = \
+            variants["skinps measure (defaults, segmentation on, the recommended blue channel)"] = \
                 lambda o: [*skinps, "measure", rec_dir, "-o", str(Path(o) / "m.csv")]
             variants["skinps correct --method gradient_spread"] = \
                 lambda o: [*skinps, "correct", rec_dir, "--method", "gradient_spread", "-o", o, "-q"]

@@ -10,17 +10,22 @@ rendered once with :func:`napari_skinps.synthetic.study.make_synthetic_study` (p
 - the scaling: time with 1 worker / time with 2;
 - the peak resident memory of each worker process (``ru_maxrss`` of the worker, asked after the run);
 - a ``resume=True`` rerun without changes on the 2-worker study: tasks executed and its time as a fraction of
-  the first run's.
+  the first run's;
+- the pairs compared and failed per run (every follow-up must register), and the load average before and after.
 
 Writes ``benchmarks/results/study.md``.
 
-Run:  nice -n 10 .venv/bin/python benchmarks/bench_study.py [--n 100] [--size 500] [--workers 1 2]
+Run:  nice -n 10 .venv/bin/python benchmarks/bench_study.py [--n 100] [--size 500] [--workers 1 2] [--data DIR]
+
+``--data DIR``: a study ``make_synthetic_study`` already rendered there with the same ``--n`` and ``--size`` (its
+``manifest.csv``) is used as it is; otherwise it is rendered into DIR (kept) or a temporary folder.
 """
 
 from __future__ import annotations
 
 import argparse
 import logging
+import os
 import resource
 import shutil
 import tempfile
@@ -55,7 +60,9 @@ def main() -> None:
     ap.add_argument("--n", type=int, default=100, help="acquisitions (even; default 100)")
     ap.add_argument("--size", type=int, default=500, help="image side in px (default 500)")
     ap.add_argument("--workers", type=int, nargs="+", default=[1, 2])
+    ap.add_argument("--data", type=Path, help="a rendered study to reuse (or render into and keep)")
     args = ap.parse_args()
+    load_before = ", ".join(f"{x:.1f}" for x in os.getloadavg())
 
     from napari_skinps.study.settings import StudySettings
     from napari_skinps.synthetic.study import make_synthetic_study
@@ -67,9 +74,12 @@ def main() -> None:
         settings = settings_from_dict({"measurement": {"cutoff_mm": round(args.size * 0.1 / 3, 2)}})
     root = Path(tempfile.mkdtemp(prefix="bench_study_"))
     try:
-        t0 = time.perf_counter()
-        manifest = make_synthetic_study(root / "data", n_subjects=max(args.n // 2, 1), n_visits=2, size=args.size)
-        t_render = time.perf_counter() - t0
+        t0, data = time.perf_counter(), args.data or root / "data"
+        if (data / "manifest.csv").is_file():
+            manifest, t_render = data / "manifest.csv", None
+        else:
+            manifest = make_synthetic_study(data, n_subjects=max(args.n // 2, 1), n_visits=2, size=args.size)
+            t_render = time.perf_counter() - t0
         runs = {}
         for w in args.workers:
             from dask.distributed import LocalCluster
@@ -86,20 +96,24 @@ def main() -> None:
                 cluster.close()
             runs[w] = (result, secs, rss, resume)
             print(f"{w} worker(s): {secs:.1f} s, {result.count('done')} done, {result.count('failed')} failed, "
+                  f"{len(result.pairs)} pairs compared, {len(result.pair_failures)} not, "
                   f"peak RSS per worker {', '.join(f'{m:.0f}' for m in rss)} MB", flush=True)
     finally:
         shutil.rmtree(root, ignore_errors=True)
 
     n = args.n
-    lines = ["# Study benchmark (`benchmarks/bench_study.py`)", "", machine(), "",
+    rendered = (f"rendering the study took {t_render:.0f} s (not included)" if t_render is not None
+                else "the study was rendered before (`--data`)")
+    lines = ["# Study benchmark (`benchmarks/bench_study.py`)", "", machine(), f"(load average {load_before} at the "
+             "start)", "",
              f"{n} acquisitions ({n // 2} subjects × 2 visits) at {args.size}² px, 3 channels, polarised capture; "
-             f"the whole study (acquisitions, {n // 2} pairs, tables, report) per run; rendering the study took "
-             f"{t_render:.0f} s (not included).", "",
-             "| workers | wall s | acquisitions / min | done | failed | peak RSS per worker (MB) |",
-             "|---:|---:|---:|---:|---:|---|"]
+             f"the whole study (acquisitions, {n // 2} pairs, tables, report) per run; {rendered}.", "",
+             "| workers | wall s | acquisitions / min | done | failed | pairs compared | pairs failed "
+             "| peak RSS per worker (MB) |",
+             "|---:|---:|---:|---:|---:|---:|---:|---|"]
     for w, (result, secs, rss, _) in runs.items():
         lines.append(f"| {w} | {secs:.1f} | {60 * n / secs:.1f} | {result.count('done')} | {result.count('failed')} "
-                     f"| {', '.join(f'{m:.0f}' for m in rss)} |")
+                     f"| {len(result.pairs)} | {len(result.pair_failures)} | {', '.join(f'{m:.0f}' for m in rss)} |")
     if 1 in runs and 2 in runs:
         lines += ["", f"Scaling 1 → 2 workers: **{runs[1][1] / runs[2][1]:.2f}×**."]
     w = max(runs)
@@ -107,7 +121,7 @@ def main() -> None:
     lines += ["", f"Resume without changes ({w} workers): {executed} tasks executed, {r_secs:.2f} s = "
               f"**{100 * r_secs / runs[w][1]:.1f} %** of the first run.", "",
               f"Command: `nice -n 10 .venv/bin/python benchmarks/bench_study.py --n {n} --size {args.size} "
-              f"--workers {' '.join(map(str, args.workers))}`"]
+              f"--workers {' '.join(map(str, args.workers))}{f' --data {args.data}' if args.data else ''}`"]
     write_results(RESULTS, lines)
 
 

@@ -84,16 +84,52 @@ def evaluate(rec, truth, mask, labels, ps) -> dict:
     return rows
 
 
-def bench_rows(folder) -> list[tuple]:
-    """``(scene, rows)`` for every non-polarised bench scene."""
+def bench_rows(folder) -> tuple[list[tuple], list[tuple]]:
+    """``(scene, rows)`` for every non-polarised bench scene, and ``(scene, reconstruction)`` of the train
+    subsurface scenes (for :func:`blur_grid`)."""
     from napari_skinps.validation.bench import bench_scenes
 
-    out = []
+    out, train_sss = [], []
     for s in bench_scenes(folder, polarised=False):
         rec = reconstruct(s.acquisition(), channels=CHANNELS, integrator="dct")
         out.append((s, evaluate(rec, s.height_mm, s.mask, s.wrinkle_labels, s.pixel_size_mm)))
+        if s.split == "train" and GROUPS.get(s.material) == "subsurface":
+            train_sss.append((s, rec))
         print(f"{s.name} ({s.split}): auto → {out[-1][1]['_auto']['chosen']}", flush=True)
-    return out
+    return out, train_sss
+
+
+#: The grid on which diffusion_deconvolution's albedo exponent β and gain cap were chosen (train scenes only).
+BLUR_GRID = {"albedo_power": (1.5, 2.0, 2.5, 3.0, 3.5), "max_gain": (2.0, 4.0, 8.0)}
+
+
+def blur_grid(train_sss) -> str:
+    """Markdown table: per (β, max_gain) the train subsurface scenes' RMS / best channel, worst and mean; the
+    chosen pair (least worst case, then least mean) against the method's defaults."""
+    from napari_skinps.interreflection.diffusion_deconvolution import DiffusionDeconvolutionParams
+
+    data = []
+    for s, rec in train_sss:
+        g, valid, _ = gradients_from_reconstruction(rec)
+        best = min(rms_plane_um(rec[c].height, s.height_mm, s.mask & valid) for c in CHANNELS)
+        data.append((s, g, valid, albedo_from_reconstruction(rec), best))
+    rows = []
+    for beta in BLUR_GRID["albedo_power"]:
+        for gain in BLUR_GRID["max_gain"]:
+            params = {"albedo_power": beta, "max_gain": gain}
+            r = [rms_plane_um(correct_interreflection(g, method="diffusion_deconvolution", mask=valid, albedo=alb,
+                                                      pixel_size_mm=s.pixel_size_mm, params=params).height_mm,
+                              s.height_mm, s.mask & valid) / best for s, g, valid, alb, best in data]
+            rows.append((beta, gain, max(r), float(np.mean(r))))
+    chosen = min(rows, key=lambda x: (round(x[2], 2), x[3]))
+    d = DiffusionDeconvolutionParams()
+    lines = [f"| {b} | {m} | {w:.2f} | {mu:.2f} | {'**chosen**' if (b, m) == chosen[:2] else ''} |"
+             for b, m, w, mu in rows]
+    verdict = ("the defaults" if (d.albedo_power, d.max_gain) == chosen[:2] else
+               f"**not the defaults** (β {d.albedo_power}, max_gain {d.max_gain})")
+    return (f"On the {len(data)} train subsurface scenes, RMS / best channel per (β, max_gain); chosen: least "
+            f"worst case, then least mean → β {chosen[0]}, max_gain {chosen[1]}: {verdict}.\n\n"
+            "| albedo_power β | max_gain | worst | mean | |\n|---:|---:|---:|---:|---|\n" + "\n".join(lines) + "\n")
 
 
 def own_rows(seeds, size) -> list[tuple]:
@@ -170,7 +206,7 @@ def main(argv=None) -> int:
     ap.add_argument("--own-size", type=int, default=384)
     ap.add_argument("-o", "--output", default="docs/interreflection-evidence.md")
     a = ap.parse_args(argv)
-    scenes = bench_rows(a.bench)
+    scenes, train_sss = bench_rows(a.bench)
     own = own_rows(a.own_seeds, a.own_size) if a.own_seeds else []
     cmd = (f"scripts/evaluate_interreflection.py{' --bench ' + a.bench if a.bench else ''} --own-seeds "
            f"{' '.join(map(str, a.own_seeds))} --own-size {a.own_size}")
@@ -187,6 +223,9 @@ def main(argv=None) -> int:
         by_group[GROUPS.get(s.material, s.material)].append((s.name, s.split, rows))
     for group, items in sorted(by_group.items()):
         md += [f"## Bench: {group}\n", _scene_table(items, "scene")]
+    if train_sss:
+        md += ["## diffusion_deconvolution: the albedo exponent and gain cap, chosen on the train scenes\n",
+               blur_grid(train_sss)]
     md += ["## Why auto chose what it chose (bench)\n",
            "| scene | split | chosen | reason |\n|---|---|---|---|\n"
            + "\n".join(f"| {s.name} | {s.split} | {r['_auto']['chosen']} | {r['_auto']['reason']} |"

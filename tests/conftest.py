@@ -27,8 +27,10 @@ SHARED_DATA = TESTS.parent.parent / "shared" / "data"
 #: (a napari viewer per test, 2–30 s each, ~8 min in all), so ``pytest -m "not slow"`` needs no display.
 SLOW: tuple[str, ...] = (
     "tests/test_pigmentation.py::*",
+    "tests/test_pigmentation_*.py::*",
     "tests/test_cli.py::test_demo_main_job",
     "tests/hardware/test_multiplexed.py::test_firmware_*", "tests/test_multiplex.py::test_multiplexed_beats_*",
+    "tests/test_motion_bench.py::*",
     "tests/test_near_light.py::test_near_light_beats_directional_on_the_render*",
     "tests/test_led_calibration.py::*",
     "tests/test_polarised_bench.py::test_without_interreflection_least_squares_on_the_crossed_images_is_nearly_exact",
@@ -65,11 +67,15 @@ SLOW: tuple[str, ...] = (
     "tests/test_fuzz.py::*",
     "tests/test_study_run.py::*",
     "tests/test_study_compare.py::*",
+    "tests/test_study_registration.py::*",
+    "tests/test_study_resume.py::*",
+    "tests/test_registration_texture.py::test_a_shallower_form_does_not_stretch_the_texture_fit",
     "tests/test_study_browse.py::*",
     "tests/test_reliability.py::test_sigterm_while_writing_leaves_no_part_folder",
     "tests/test_reliability.py::test_sigterm_during_a_capture_keeps_the_frames_as_incomplete",
     "tests/test_reliability.py::test_reconstruct_a_folder_of_non_utf8_names_into_a_non_utf8_output",
     "tests/hardware/test_capture.py::test_a_reset_that_keeps_coming_back_fails_into_the_incomplete_file",
+    "tests/test_alignment_real.py::*",
     *(f"tests/test_alignment.py::test_{t}*" for t in ("estimated", "aligned", "rotated", "too_large", "settings", "cli",
                                                         "sequential", "static_diligent")),
 )

@@ -100,14 +100,16 @@ def test_glossy_extrapolated_to_infinite_albedo(scored):
         assert _ratio(rows) < 0.46, (s.name, _ratio(rows))
 
 
-def test_subsurface_target_missed_but_wrinkle_depth_better(scored):
+def test_subsurface_deconvolved_below_the_best_channel(scored):
     """Subsurface slab under a rough dielectric (Jensen et al. 2001 Skin1, Skin2): auto recognises the blur
-    (spread ≥ 40 %) and deconvolves (chosen on the six train scenes: 0.46–1.04 × the best channel), or keeps blue
-    where the spread is ambiguous (15–40 %). Held out: 0.70–1.51 × (target 0.85 missed, worse than blue on three
-    scenes), while the mean wrinkle depth error is below blue's wherever it deconvolved (measured 28 / 33 / 22 /
-    32 / 33 µm against 38 / 36 / 68 / 102 / 142 µm). This documents the miss (docs/interreflection-evidence.md)."""
+    (spread ≥ 40 %) and deconvolves the three channels jointly (blur family and β chosen on the six train
+    scenes: 0.34–0.89 × the best channel), or keeps blue where the spread is ambiguous (15–40 %). Held out,
+    measured: grooves (cross, forehead) 0.60–0.83 × (target ≤ 0.85 met), cheek texture 0.90 × and 1.00 ×
+    (blue kept; target missed: the 0.2–0.4 mm furrows span 1–3 pixels); the mean wrinkle depth error below
+    blue's wherever it deconvolved (measured 34 / 23 / 19 / 78 / 89 µm against 38 / 36 / 68 / 102 / 142 µm)."""
     for s, rows, auto in _group(scored, ("sss_skin1", "sss_skin2")):
         assert auto["chosen"] in ("diffusion_deconvolution", "blue"), s.name
         assert (auto["chosen"] == "blue") == (auto["evidence"]["spread"] < 0.4), s.name
-        assert _ratio(rows) < 1.6, (s.name, _ratio(rows))
-        assert rows["auto"][2] < 0.95 * rows["blue"][2] or auto["chosen"] == "blue", s.name
+        limit = 0.85 if s.family in ("cross", "forehead") else 0.95 if auto["chosen"] != "blue" else 1.0 + 1e-3
+        assert _ratio(rows) < limit, (s.name, _ratio(rows))
+        assert rows["auto"][2] < 0.9 * rows["blue"][2] or auto["chosen"] == "blue", s.name

@@ -91,21 +91,51 @@ def _rms(a, b):
     return float(np.sqrt(np.mean(((a - a.mean()) - (b - b.mean())) ** 2)))
 
 
-def test_diffusion_deconvolution_inverts_a_blur_log_linear_in_albedo():
+def test_diffusion_deconvolution_inverts_a_blur_of_its_family_and_finds_its_length():
     z, ps = _grooves()
     k = np.hypot(*np.meshgrid(np.pi * np.arange(z.shape[0]) / (z.shape[0] * ps),
                               np.pi * np.arange(z.shape[1]) / (z.shape[1] * ps), indexing="ij"))
     Z = scipy.fft.dctn(z, norm="ortho")
-    # T_c(k) = exp(−ρ_c φ(k)), φ = (k ℓ)², ℓ = 0.25 mm: red keeps 1/e of its amplitude at k = 6.5 rad/mm
-    heights = {c: scipy.fft.idctn(Z * np.exp(-ALBEDO[c] * (0.25 * k) ** 2), norm="ortho") for c in RGB}
+    # M_c(k) = 1/(1 + k ℓ_c), ℓ_c = ℓ₀ (ρ_c/ρ_red)^2.5, ℓ₀ = 0.8 mm: green 0.29, blue 0.14; a seeded noise of
+    # 0.2 µm per pixel, independent between channels
+    rng = np.random.default_rng(3)
+    heights = {c: scipy.fft.idctn(Z / (1 + k * 0.8 * (ALBEDO[c] / 0.6) ** 2.5), norm="ortho")
+                  + rng.normal(0, 2e-4, z.shape) for c in RGB}
     g = {c: _grad(h, ps) for c, h in heights.items()}
     albedo = {c: np.full(z.shape, ALBEDO[c], np.float32) for c in RGB}
-    res = correct_interreflection(g, method="diffusion_deconvolution", pixel_size_mm=ps, albedo=albedo,
-                                  params={"max_gain": 20.0})
+    res = correct_interreflection(g, method="diffusion_deconvolution", pixel_size_mm=ps, albedo=albedo)
     best = min(_rms(h, z) for h in heights.values())
-    # measured 0.08 × the best channel (blue); the band fit is piecewise linear in log k
+    assert res.diagnostics["l0_mm"] == pytest.approx(0.8, rel=0.1)
+    assert res.diagnostics["blur_length_mm"]["blue"] == pytest.approx(0.14, rel=0.1)
+    # measured 0.08 × the best channel (blue; ℓ₀ 0.78 mm): the gain cap 4 and the noise leave a residual
     assert _rms(res.height_mm, z) < 0.2 * best
-    assert res.diagnostics["reference_channel"] == "blue" and res.diagnostics["max_band_gain"] > 1.5
+    assert res.diagnostics["reference_channel"] == "blue" and res.diagnostics["max_gain_applied"] > 1.5
+
+
+def test_diffusion_deconvolution_leaves_unblurred_channels_alone():
+    """Three equal channels (no blur): the fitted blur length is ~0 and the result the channels' height."""
+    z, ps = _grooves(96)
+    g = {c: _grad(z, ps) for c in RGB}
+    albedo = {c: np.full(z.shape, ALBEDO[c], np.float32) for c in RGB}
+    res = correct_interreflection(g, method="diffusion_deconvolution", pixel_size_mm=ps, albedo=albedo)
+    assert res.diagnostics["blur_length_mm"]["red"] < 1e-3
+    assert _rms(res.height_mm, integrate(*g["blue"], pixel_size_mm=ps)) < 1e-3 * np.ptp(z)
+
+
+def test_diffusion_deconvolution_refuses_the_earlier_methods_parameters():
+    """``min_coherence`` and ``reference`` were removed with the joint deconvolution (issue 13): a params dict
+    that still names them fails before any work, naming the parameter and the valid ones."""
+    z, ps = _grooves(64)
+    g = {c: _grad(z, ps) for c in RGB}
+    albedo = {c: np.full(z.shape, ALBEDO[c], np.float32) for c in RGB}
+    for old in ({"min_coherence": 0.5}, {"reference": "blue"}):
+        with pytest.raises(InterreflectionError, match=rf"unknown parameter\(s\) {next(iter(old))}; valid: .*"
+                                                       "albedo_power"):
+            correct_interreflection(g, method="diffusion_deconvolution", pixel_size_mm=ps, albedo=albedo,
+                                    params=old)
+    with pytest.raises(InterreflectionError, match="albedo_power must be a number > 0, got 0"):
+        correct_interreflection(g, method="diffusion_deconvolution", pixel_size_mm=ps, albedo=albedo,
+                                params={"albedo_power": 0})
 
 
 def test_auto_with_equal_channels_returns_the_least_biased_channel_unchanged():

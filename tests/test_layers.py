@@ -148,6 +148,17 @@ def test_reconstruction_layers_shown_and_hidden_parts_split_the_whole():
     assert [kw["name"] for _, kw, _ in shown] == ["albedo", "height blue", "relief blue"]
     assert all(kw.get("visible", True) for _, kw, _ in shown) and not any(kw["visible"] for _, kw, _ in hidden)
     assert sorted(names) == sorted(kw["name"] for _, kw, _ in shown + hidden)
+    # "shown" in two: the picture (drawn first), then the visible layers under it. The sphere's height is NaN
+    # outside its mask, where the relief is transparent: the albedo (black there) belongs to the picture
+    top, below = reconstruction_layers(rec, part="top"), reconstruction_layers(rec, part="below")
+    assert [kw["name"] for _, kw, _ in top] == ["albedo", "relief blue"]
+    assert [kw["name"] for _, kw, _ in below] == ["height blue"]
+    np.testing.assert_array_equal(top[-1][0], shown[-1][0])
+    for res in rec.results.values():  # a height known everywhere: the opaque relief alone is the picture
+        res.height = np.nan_to_num(res.height)
+    top, below = reconstruction_layers(rec, part="top"), reconstruction_layers(rec, part="below")
+    assert [kw["name"] for _, kw, _ in top] == ["relief blue"]
+    assert [kw["name"] for _, kw, _ in below] == ["albedo", "height blue"]
     with pytest.raises(ValueError, match="part must be"):
         reconstruction_layers(rec, part="visible")
 

@@ -174,3 +174,13 @@ def test_pixel_size_option_and_segment_choices_follow_the_registry(tmp_path):
     assert v["area"] == pytest.approx(32 * 32 * 0.05 ** 2)
     # a TIFF without pixel size holds heights in px: --pixel-size-mm scales them to mm too
     assert v["Sq"] == pytest.approx(1e3 * np.std(np.arange(32) * 1e-3) * 0.05, rel=1e-5)  # µm
+
+
+def test_a_constant_map_exits_1_with_the_reason_and_writes_nothing(tmp_path, capsys):
+    # issue 14: a constant map used to exit 0 with Sa 3e-15 µm, Str 0.71, Std 90°; the plane fit leaves ~1e-17 mm
+    flat = write_height_tiff(tmp_path / "flat.tif", np.full((96, 96), 1.25, np.float32), pixel_size_mm=0.065)
+    out = tmp_path / "flat.csv"
+    assert cli.main(["measure", str(flat), "--cutoff", "2", "-o", str(out)]) == 1
+    err = capsys.readouterr().err
+    assert "flat.tif" in err and "ROI 'map': height_mm has no relief" in err and "constant" in err
+    assert not out.exists() and not out.with_suffix(".json").exists()

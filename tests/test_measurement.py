@@ -78,16 +78,16 @@ def test_l_and_s_filters_transmit_as_iso_16610_61():
 def test_fractal_dimension_of_fbm_with_fit_range_and_quality():
     D = dimension_from_exponent(3.0)  # 2.5
     # Sq 0.2 mm on 0.01 mm pixels: relief enough for cube counting to mean something (tests/test_fractal.py)
-    z = fbm_surface(256, 3.0, seed=0, sq_mm=0.2)
+    z = fbm_surface(512, 3.0, seed=0, sq_mm=0.2)
     rep = measure(z, pixel_size_mm=DX, settings=MeasurementSettings(cutoff_mm=None, form="none",
                                                                     segmentation="none"))
     r = rep.rois[0]
     assert not [w for w in rep.warnings if "not reported" in w]
-    # the PSD estimate does not depend on the amplitude: at 256² (Sq 0.02 mm, seeds 0-99) estimate - D has mean +0.008 and SD 0.024 (range -0.056..+0.077);
-    # ±0.11 = |mean| + 4 SD
-    assert r["D_power_spectrum"] == pytest.approx(D, abs=0.11)
+    # the PSD estimate does not depend on the amplitude: at 512² (seeds 0-99) estimate - D has mean +0.005 and
+    # SD 0.013 (tests/test_fractal.py); issue 14's ±0.05 = |mean| + 3.5 SD
+    assert r["D_power_spectrum"] == pytest.approx(D, abs=0.05)
     assert r["D_power_spectrum_r_squared"] > 0.9
-    assert 0 < r["D_power_spectrum_scale_min"] < r["D_power_spectrum_scale_max"] <= 256 * DX
+    assert 0 < r["D_power_spectrum_scale_min"] < r["D_power_spectrum_scale_max"] <= 512 * DX
     # cube counting is biased low against the truth, and a surface's D is at least 2 (tests/test_fractal.py)
     assert 2.0 <= r["D_cube_counting"] < D
     assert r.units["D_cube_counting_scale_min"] == "mm"

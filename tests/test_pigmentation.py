@@ -1,6 +1,10 @@
 """Pigmentation maps (issue 20) against independent truths: renders of a wrinkled relief whose albedo comes from
 independent melanin and blood maps through the published spectra (synthetic/chromophores.py), reconstructed by
-photometric stereo; the analysis sees only the reconstruction."""
+photometric stereo; the analysis sees only the reconstruction.
+
+These renders' albedo is the Beer–Lambert model the linear methods invert, so the separation tests run ``"ica"``
+explicitly (:data:`ICA`); the default ``"layered"`` (a Kubelka–Munk model) is scored on independent Kubelka–Munk
+renders in tests/test_pigmentation_bench.py and misses here (docs/pigmentation.md "Layered model")."""
 
 from __future__ import annotations
 
@@ -22,6 +26,8 @@ from napari_skinps.synthetic.rendering import light_ring
 from napari_skinps.synthetic.skin_surface import skin_height_field
 
 N, PS, SEED = 128, 0.065, 3
+#: The linear method with the stage's other defaults (low-pass, interreflection correction).
+ICA = PigmentationSettings(method="ica")
 RGB = ("red", "green", "blue")
 #: Absorption vectors of the rendered skin ±20 % per channel from the published ones (melanin, blood).
 PERTURBED = [({"red": 1.2, "blue": 0.8}, {"red": 0.8, "green": 1.2}),
@@ -102,7 +108,7 @@ def test_ica_on_other_skins(seed):
     h, maps, _ = _scene(seed)
     sk = render_pigmented_skin(h, pixel_size_mm=PS, light_dirs=light_ring(4, 40, 45), maps=maps, seed=5,
                                subsurface=False, bit_depth=16)
-    _check_separation(run_pigmentation(reconstruct(sk.acquisition, channels=RGB)), maps)
+    _check_separation(run_pigmentation(reconstruct(sk.acquisition, channels=RGB), ICA), maps)
 
 
 @functools.lru_cache(maxsize=None)
@@ -139,7 +145,7 @@ def test_ica_perturbed_vectors_reach_the_target(k):
 
 def test_maps_are_shading_free(published, scene):
     _, maps, hp = scene
-    res = run_pigmentation(published[1], PigmentationSettings())
+    res = run_pigmentation(published[1], ICA)
     m = res.mask
     for est, truth in ((res.melanin, maps.melanin), (res.haemoglobin, maps.haemoglobin)):
         assert abs(_r(est, hp, m)) <= 0.1                          # measured +0.026, +0.004
@@ -157,19 +163,19 @@ def test_faint_pigmentation_is_shading_free():
     sk = render_pigmented_skin(h, pixel_size_mm=PS, light_dirs=light_ring(4, 40, 45), maps=maps, seed=5,
                                subsurface=False, bit_depth=16)
     rec = reconstruct(sk.acquisition, channels=RGB)
-    res = run_pigmentation(rec)
+    res = run_pigmentation(rec, ICA)
     m = res.mask
     for est, truth in ((res.melanin, maps.melanin), (res.haemoglobin, maps.haemoglobin)):
         assert abs(_r(est, hp, m)) <= 0.1 and abs(_r(est, hp, m) - _r(truth, hp, m)) <= 0.05
     _check_separation(res, maps)
     assert res.corrections["interreflection"]["unexplained_grey_rms_od"] > 0
-    uncorrected = run_pigmentation(rec, PigmentationSettings(interreflection_correction=False))
+    uncorrected = run_pigmentation(rec, PigmentationSettings(method="ica", interreflection_correction=False))
     assert _r(uncorrected.melanin, hp, m) < -0.15                  # what the correction removes
 
 
 def test_ica_is_deterministic(published):
-    a = run_pigmentation(published[1], PigmentationSettings())
-    b = run_pigmentation(published[1], PigmentationSettings())
+    a = run_pigmentation(published[1], ICA)
+    b = run_pigmentation(published[1], ICA)
     assert np.array_equal(a.melanin, b.melanin, equal_nan=True)
     assert a.vectors.angle_to_published_deg["melanin"] < 15 and a.vectors.angle_to_published_deg["haemoglobin"] < 15
 
@@ -202,7 +208,7 @@ def test_colour_correction_from_the_calibration(published):
     # colour, i.e. the gains, by design)
     gains = np.array([0.8, 1.0, 1.25])
     cal = Calibration(colour_correction=ColourCorrection(np.diag(gains), "Cheung 2004", {"terms": 3}))
-    settings = PigmentationSettings(interreflection_correction=False)
+    settings = PigmentationSettings(method="ica", interreflection_correction=False)
     plain = run_pigmentation(published[1], settings)
     corrected = run_pigmentation(published[1], settings, calibration=cal)
     assert corrected.colour_corrected and not plain.colour_corrected
@@ -248,7 +254,7 @@ def test_cli_end_to_end(published, tmp_path, capsys):
     report = json.loads((out / "pigmentation.json").read_text())  # strict JSON (no NaN tokens)
     stats = {(r["roi"], r["chromophore"], r["statistic"]): r["value"] for r in report["statistics"]}
     assert stats[("cheek", "melanin", "mean")] == pytest.approx(float(np.nanmean(mel[16:77, 16:77])), rel=1e-4)
-    assert report["vectors"]["method"] == "ica"
+    assert report["vectors"]["method"] == "layered" and report["map_unit"] == "volume fraction"
     # the same folder again needs --overwrite; the fixed method then replaces it
     assert cli.main(["pigmentation", str(rec_dir), "-o", str(out), "-q"]) == 1
     assert cli.main(["pigmentation", str(rec_dir), "-o", str(out), "--method", "fixed", "--overwrite", "-q",
@@ -276,7 +282,7 @@ def test_bad_input(published, tmp_path, capsys):
                                  maps=chromophore_maps((48, 48), pixel_size_mm=PS, seed=1, n_nevi=0,
                                                        n_erythema=0, variation=0.0))
     with pytest.raises(PigmentationError, match="one colour direction"):  # uniform skin: nothing to separate
-        run_pigmentation(reconstruct(flat.acquisition, channels=RGB))
+        run_pigmentation(reconstruct(flat.acquisition, channels=RGB), ICA)
     for exc in (PigmentationError, RoiError):
         assert issubclass(exc, SkinpsError) and issubclass(exc, ValueError)
     assert cli.main(["pigmentation", str(tmp_path / "missing"), "-o", str(tmp_path / "o"), "-q"]) == 1
@@ -328,3 +334,54 @@ def test_cli_uses_the_calibration_colour_matrix(published, tmp_path):
     out = tmp_path / "pig"
     assert cli.main(["pigmentation", str(rec_dir), "-o", str(out), "--calibration", str(cal), "-q"]) == 0
     assert json.loads((out / "pigmentation.json").read_text())["colour_corrected"] is True
+
+
+def test_kubelka_layer_against_its_analytic_limits():
+    """Kubelka's layer (pigmentation/layered.py) against closed forms: a non-absorbing layer remits Sd/(1 + Sd)
+    and transmits 1/(1 + Sd) (Kubelka 1948, K → 0); a thick one remits R∞ = a − √(a² − 1); energy: R + T ≤ 1."""
+    from napari_skinps.pigmentation.layered import _layer
+
+    s, d = np.array([0.5, 2.0, 3.5]), np.array([0.06, 0.1, 1.0])
+    r, t = _layer(1e-9 * s, s, d)
+    assert np.allclose(r, s * d / (1 + s * d), rtol=1e-4) and np.allclose(t, 1 / (1 + s * d), rtol=1e-4)
+    k = np.array([0.3, 3.0, 12.0])
+    r, t = _layer(k, s, 50.0)
+    a = 1 + k / s
+    assert np.allclose(r, a - np.sqrt(a * a - 1), rtol=1e-6) and np.all(t < 1e-6)
+    r, t = _layer(k, s, d)
+    assert np.all((r > 0) & (t > 0) & (r + t < 1))
+
+
+def test_layered_inversion_with_unknown_gains_and_interreflection():
+    """The layered model's own albedo of independent maps (smooth fields + spots), times unknown per-channel
+    gains (0.8, 1.0, 1.25) and a one-bounce interreflection 1 + kρ (k up to 0.3 in grooves): the maps correlate
+    ≥ 0.99 with their truths (measured 0.99996, 0.997), the gains change them by < 1e-3 of their range (measured
+    2e-6: the median pin absorbs them), and with the interreflection the maps still reach 0.9998, 0.994, their r
+    with k +0.019, +0.062 (leaving out the normal instead of ρ's direction: melanin −0.197)."""
+    from napari_skinps.pigmentation.density import optical_density
+    from napari_skinps.pigmentation.layered import forward_reflectance, layered_maps
+
+    maps = chromophore_maps((96, 96), pixel_size_mm=PS, seed=SEED)
+    k = 0.3 * np.clip(-_scene(4)[2][-96:, -96:] / 0.02, 0, 1)           # grooves of another relief: more bounce
+    every = np.ones_like(k, bool)
+    # independent truths (the method's assumption): their sample correlations are small
+    assert abs(_r(maps.melanin, maps.haemoglobin, every)) < 0.05
+    assert max(abs(_r(t, k, every)) for t in (maps.melanin, maps.haemoglobin)) < 0.05
+    rho = forward_reflectance(maps.melanin, maps.haemoglobin)
+    mask = np.ones((96, 96), bool)
+    valid = np.flatnonzero(mask)
+    out = {}
+    bounced = rho * (1 + k[..., None] * rho)
+    for name, albedo in (("plain", rho), ("gains", rho * [0.8, 1.0, 1.25]), ("bounce", bounced)):
+        out[name] = layered_maps(optical_density(albedo.astype(np.float32), mask, planes=True), valid)
+    mel, hb, fit = out["plain"]
+    assert _r(mel, maps.melanin, mask) >= 0.99 and _r(hb, maps.haemoglobin, mask) >= 0.99
+    assert fit["surface_distance_rms_od"] < 0.01                        # the median pin's offset only
+    for i, truth in enumerate((maps.melanin, maps.haemoglobin)):
+        assert np.abs(out["gains"][i] - out["plain"][i]).max() < 1e-3 * np.ptp(truth)
+    bounce = out["bounce"]
+    assert _r(bounce[0], maps.melanin, mask) >= 0.99 and _r(bounce[1], maps.haemoglobin, mask) >= 0.99
+    assert abs(_r(bounce[0], k, mask)) <= 0.05 and abs(_r(bounce[1], k, mask)) <= 0.1
+    nearest = layered_maps(optical_density(bounced.astype(np.float32), mask, planes=True), valid,
+                           interreflection=False)
+    assert _r(nearest[0], k, mask) < -0.15                              # what leaving out ρ's direction removes

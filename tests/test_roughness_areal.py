@@ -292,3 +292,18 @@ def test_rk_construction_on_a_pure_sinusoid_closed_form_and_tie_rule(sign):
     assert r["Svk"] == pytest.approx(t["Svk"], rel=0.01)
     assert r["Smr1"] == t["Smr1"] and r["Spk"] == t["Spk"]  # the first window of the tie: 0-40 %
     assert r["Smr2"] == pytest.approx(t["Smr2"], abs=0.4)  # heights repeat: the empirical curve steps by 2/p
+
+
+def test_rk_window_is_located_to_0_01_percent():
+    # Material ratio curve with one shallow 40 % stretch at 12.345-52.345 % between steep flanks: the least-
+    # gradient window is exactly that stretch, so the least-squares line is the stretch itself, Sk = 2.5 (units
+    # of 0.01 mm). Searched on a 0.1 % grid the window starts at 12.3 % and takes in 0.045 % of the steep flank:
+    # Sk comes out 0.065 % high (worked by hand on the piecewise curve); on the 0.01 % grid 0.001 %.
+    a, mr = 12.345, (np.arange(200_000) + 0.5) / 2000.0
+    c = np.where(mr < a, 1 + (a - mr), np.where(mr < a + 40, 0.025 * (a + 40 - mr), -(mr - a - 40)))
+    z = 0.01 * np.random.default_rng(4).permutation(c).reshape(400, 500)
+    r = areal_parameters(z, pixel_size_mm=DX, families=["functional"], reference="none")
+    assert r["Sk"] == pytest.approx(0.025, rel=2e-4)
+    # the line 0.025 (a + 40 - mr) meets the peak flank 1 + a - mr and the valley flank a + 40 - mr
+    upper, lower = 0.025 * (a + 40), 0.025 * (a - 60)
+    assert r["Smr1"] == pytest.approx(a + 1 - upper, abs=0.01) and r["Smr2"] == pytest.approx(a + 40 - lower, abs=0.01)

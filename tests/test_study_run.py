@@ -319,3 +319,28 @@ def test_thread_workers_are_not_paused_by_the_host_process_memory():
         limits = client.run(lambda dask_worker: dask_worker.memory_manager.memory_limit)
         assert list(limits.values()) == [None]  # no limit: the memory monitor can never pause them
         assert client.submit(sum, [1, 2, 3]).result(timeout=120) == 6
+
+
+def test_pigmentation_joins_the_tables_only_with_statistics_that_compare_across_visits(small_study, tmp_path):
+    """The synthetic study's acquisitions carry no ColorChecker calibration: the pigmentation maps are relative to
+    each image (the default layered method pins the image median at the reference skin), so a whole-map mean would
+    read "no change" whatever the truth. Only the spreads (sd, area above the mean + k·SD threshold) reach the
+    study's measurements; the maps themselves are written, and done.json says what they are referred to."""
+    from napari_skinps.study.manifest import read_manifest
+    from napari_skinps.study.run import acquisition_jobs, process_acquisition
+
+    manifest, _ = small_study
+    m = read_manifest(manifest)
+    settings = settings_from_dict({**SETTINGS, "pigmentation": True})
+    jobs, _ = acquisition_jobs(m, tmp_path / "study", settings, resume=False, overwrite=False)
+    job = next(j for j in jobs if j.row.keys()["subject_id"] != "S003")  # S003 V0 is the corrupt one
+    result = process_acquisition(job)
+    assert result["status"] == "done", result
+    done = json.loads((job.target / "done.json").read_text())
+    assert done["pigmentation"] is True and done["pigmentation_reference"] == "image median"
+    assert (job.target / "pigmentation" / "melanin.tif").is_file()
+    rows = list(csv.DictReader((job.target / "measurement" / "pigmentation.csv").open()))
+    params = {r["parameter"] for r in rows}
+    assert {"melanin_sd", "haemoglobin_sd"} <= params, params
+    assert not {p for p in params if p.endswith(("_mean", "_relative_variation"))}, params
+    assert all(np.isfinite(float(r["value"])) for r in rows)

@@ -74,10 +74,12 @@ def test_height_parameters_identical(surface):
 
 
 # (relative tolerance, absolute tolerance in surfalize units). Material-ratio parameters: surfalize samples the
-# curve at 10 000 quantiles and integrates with the trapezoid rule to the nearest sample; we use 1001 quantiles
-# for the line and exact means of the heights for the areas, so they agree to a few tenths of a percent.
-FUNCTIONAL_TOL = {"Sk": (0.01, 0), "Spk": (0.01, 0), "Svk": (0.03, 0), "Smr1": (0, 0.3), "Smr2": (0, 0.3),
-                  "Vmp": (0.01, 0), "Vmc": (0.005, 0), "Vvc": (0.005, 0), "Vvv": (0.005, 0)}
+# curve at 10 000 quantiles and integrates with the trapezoid rule to the nearest sample; we sample it at 0.01 %
+# steps (10 001 points) for the line and take exact means of the heights for the areas. Largest differences
+# measured on the six surfaces (docs/measurement.md): Sk 0.013 %, Spk 0.24 %, Svk 1.2 %, Smr1/Smr2 0.008 pp,
+# Vmp 0.5 %, Vmc/Vvc/Vvv 0.05 %; on the pure sinusoid below Svk 2.6 % and Smr1 0.30 pp (surfalize's sampling).
+FUNCTIONAL_TOL = {"Sk": (0.001, 0), "Spk": (0.005, 0), "Svk": (0.03, 0), "Smr1": (0, 0.3), "Smr2": (0, 0.05),
+                  "Vmp": (0.01, 0), "Vmc": (0.002, 0), "Vvc": (0.002, 0), "Vvv": (0.002, 0)}
 
 
 @pytest.mark.parametrize("surface", SURFACES)

@@ -45,8 +45,9 @@ def test_maps_over_the_relief_with_roi_statistics(make_napari_viewer, qtbot, ski
     dock = PigmentationWidget(viewer)
     viewer.window.add_dock_widget(dock, name="Pigmentation", area="right")
     assert dock.source.value is not None and dock.source.value[0] is rec
-    assert dock.method.value == "ica"                                   # the settings' defaults
+    assert dock.method.value == "layered"                               # the settings' defaults
     assert dock.smoothing_px.value == 1.0 and dock.interreflection.value is True
+    dock.method.value = "ica"  # this render's albedo is ICA's Beer-Lambert model (docs/pigmentation.md)
     dock.rois.value = viewer.layers["regions"]
     _click_run(qtbot, dock)
     mel, hb = viewer.layers["melanin"], viewer.layers["haemoglobin"]
@@ -69,7 +70,7 @@ def test_maps_over_the_relief_with_roi_statistics(make_napari_viewer, qtbot, ski
     first = next(row for row in table["data"] if row[1] == "melanin")
     assert float(first[2]) == pytest.approx(float(np.nanmean(mel.data[8:47, 8:47])), rel=1e-3)
     assert float(first[3]) == pytest.approx(float(np.nanstd(mel.data[8:47, 8:47])), rel=1e-2)
-    assert "relative OD" in dock.status.value
+    assert "relative OD" in dock.status.value and "means: no" in dock.status.value  # uncalibrated (issue 20)
     viewer.layers.selection.active = mel
     shot = viewer.screenshot(canvas_only=True, flash=False)
     assert nonblank(shot, min_colours=20)
@@ -92,7 +93,7 @@ def test_without_a_reconstruction_the_dock_says_what_to_do(make_napari_viewer):
 
 def test_the_pigmented_sample_opens_and_its_maps_are_recovered(make_napari_viewer):
     from napari_skinps._napari.layers import ACQUISITION_KEY
-    from napari_skinps.pigmentation import run_pigmentation
+    from napari_skinps.pigmentation import PigmentationSettings, run_pigmentation
     from napari_skinps.synthetic.chromophores import PIGMENTED_SAMPLE, pigmented_sample
 
     viewer = make_napari_viewer(show=True)
@@ -100,7 +101,7 @@ def test_the_pigmented_sample_opens_and_its_maps_are_recovered(make_napari_viewe
     acq = next(ly.metadata[ACQUISITION_KEY] for ly in viewer.layers if ACQUISITION_KEY in ly.metadata)
     assert acq.channels == ("red", "green", "blue") and acq.pixel_size_mm == PIGMENTED_SAMPLE["pixel_size_mm"]
     # every renderer effect on, 8-bit: measured r 0.937 (melanin), 0.966 (haemoglobin), cross ≤ 0.14
-    res = run_pigmentation(reconstruct(acq, channels=("red", "green", "blue")))
+    res = run_pigmentation(reconstruct(acq, channels=("red", "green", "blue")), PigmentationSettings(method="ica"))
     truth = pigmented_sample().maps
     ok = res.mask
     assert np.corrcoef(res.melanin[ok], truth.melanin[ok])[0, 1] > 0.9

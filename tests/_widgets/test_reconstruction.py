@@ -81,6 +81,47 @@ def test_dock_reconstructs_the_sphere(make_napari_viewer, qtbot, sphere_file, sp
     assert nonblank(shot)
 
 
+def test_the_first_picture_drawn_is_the_final_one(make_napari_viewer, qtbot, sphere_file):
+    """Only what makes the picture is drawn before the wait ends (issue 14); the visible layers under it and the
+    hidden ones follow. That first draw must already be what the user gets: the relief, over the albedo where
+    the sphere's mask leaves pixels out (the relief is transparent there)."""
+    viewer = make_napari_viewer(show=True)
+    viewer.open(sphere_file, plugin="napari-skinps")
+    viewer.window._qt_window.resize(1600, 900)
+    dock = _dock(viewer)
+    dock.setFixedWidth(700)  # the summary's lines would widen the dock, and narrow the canvas, meanwhile
+    acquisition = [ly.name for ly in viewer.layers]
+    first = {}
+    on_drawn = dock._on_drawn
+
+    def grab_then_go_on():  # the moment the dock times as the end of the wait
+        first["names"] = [ly.name for ly in viewer.layers if ly.name not in acquisition]
+        first["shot"] = viewer.screenshot(canvas_only=True, flash=False)
+        on_drawn()
+
+    def grab_all():  # every layer added; the errors' longer summary (which may widen the dock) not yet shown
+        first["all"] = viewer.screenshot(canvas_only=True, flash=False)
+
+    dock._on_drawn = grab_then_go_on
+    on_evaluated = dock._on_evaluated
+    dock._on_evaluated = lambda errors: (grab_all(), on_evaluated(errors))
+    _run(qtbot, dock)
+    assert dock.error.value == "", dock.error.value
+    main = viewer.layers[-1].metadata["skinps_channel"]
+    names = [ly.name for ly in viewer.layers if ly.name not in acquisition]
+    assert first["names"] == ["albedo", f"relief {main}"]  # the rest came after the draw
+    # the list as before the split: albedo, the hidden layers, the main height, the relief on top
+    assert names[0] == "albedo" and names[-2:] == [f"height {main}", f"relief {main}"]
+    assert sorted(names[1:-2]) == sorted([f"normals {c}" for c in ("red", "green", "blue")]
+                                         + [f"height {c}" for c in ("red", "green", "blue") if c != main])
+    assert {ly.name for ly in viewer.layers if ly.visible} == set(acquisition[:3]) | {
+        "albedo", f"height {main}", f"relief {main}"}
+    assert "picture drawn" in dock.results.value and "all layers in" in dock.results.value
+    final = first["all"]
+    assert nonblank(final) and first["shot"].shape == final.shape
+    assert np.abs(first["shot"].astype(int) - final.astype(int)).max() <= 1
+
+
 def test_dock_shows_errors_without_raising(make_napari_viewer, qtbot, two_light_acq):
     viewer = make_napari_viewer()
     for data, kwargs, kind in acquisition_layers(two_light_acq, name="two"):

@@ -281,9 +281,11 @@ def reconstruction_layers(rec, *, main: str | None = None, part: str | None = No
     rec : Reconstruction
     main : str, optional
         Channel shown by default (its height and relief visible); default :func:`main_channel`.
-    part : {None, "shown", "hidden"}
+    part : {None, "shown", "hidden", "top", "below"}
         Only the visible layers (albedo, the main height, the relief) or only the hidden ones, computed alone
-        (a dock draws the first while the second are computed); ``None``: all, in the order below.
+        (a dock draws the first while the second are computed); ``"top"``: what makes the 2D picture — the
+        relief (opaque, on top), with the albedo when the height has unknown pixels (the relief is transparent
+        there) — and ``"below"``: the rest of ``"shown"``; ``None``: all, in the order below.
 
     Returns
     -------
@@ -306,20 +308,23 @@ def reconstruction_layers(rec, *, main: str | None = None, part: str | None = No
     main = main or main_channel(channels)
     if main not in channels:
         raise LayerError(f"main channel {main!r} was not reconstructed; choose one of {channels}")
-    if part not in (None, "shown", "hidden"):
-        raise LayerError(f"part must be None, 'shown' or 'hidden', got {part!r}")
+    if part not in (None, "shown", "hidden", "top", "below"):
+        raise LayerError(f"part must be None, 'shown', 'hidden', 'top' or 'below', got {part!r}")
     px = rec.pixel_size_mm
     s2, u2 = layer_scale_units(px, 2)
     base = {"pixel_size_mm": px, "unit": rec[main].height_unit}
     common = {"scale": s2, "units": u2}
-    shown, hidden = part in (None, "shown"), part in (None, "hidden")
+    hidden, with_relief = part in (None, "hidden"), part in (None, "shown", "top")
+    with_height = with_albedo = part in (None, "shown", "below")  # the main channel's height; the albedo
+    if part in ("top", "below") and not np.isfinite(rec[main].height).all():
+        with_albedo = part == "top"  # the relief is transparent at unknown pixels: there the albedo is the picture
     out: list[LayerDataTuple] = []
-    if shown and all(c in channels for c in _RGB):
+    if with_albedo and all(c in channels for c in _RGB):
         mask = np.any([rec[c].mask for c in channels], axis=0)
         albedo = albedo_to_rgb({c: rec[c].albedo for c in _RGB}, mask)
         out.append((albedo, {"name": "albedo", **common, "rgb": True, "contrast_limits": (0.0, 1.0),
                              "metadata": {KIND_KEY: "albedo", CHANNEL_KEY: "rgb", **base}}, "image"))
-    elif shown:
+    elif with_albedo:
         out.append((_grey_to_unit(rec[main].albedo, rec[main].mask),
                     {"name": "albedo", **common, "colormap": "gray", "contrast_limits": (0.0, 1.0),
                      "metadata": {KIND_KEY: "albedo", CHANNEL_KEY: main, **base}}, "image"))
@@ -330,7 +335,7 @@ def reconstruction_layers(rec, *, main: str | None = None, part: str | None = No
                      "visible": False,
                      "metadata": {KIND_KEY: "normals", CHANNEL_KEY: ch, RECONSTRUCTION_KEY: rec, **base}}, "image"))
     for ch in channels:
-        if not (shown if ch == main else hidden):
+        if not (with_height if ch == main else hidden):
             continue
         res = rec[ch]
         height = np.asarray(res.height, dtype=np.float32)
@@ -338,7 +343,7 @@ def reconstruction_layers(rec, *, main: str | None = None, part: str | None = No
                              "contrast_limits": _limits(height, 1, 99), "visible": ch == main,
                              "metadata": {KIND_KEY: "height", CHANNEL_KEY: ch, "unit": res.height_unit,
                                           "pixel_size_mm": px}}, "image"))
-    if shown:
+    if with_relief:
         out.append(relief_layer(rec[main].height, pixel_size_mm=px, channel=main,
                                 metadata={"unit": rec[main].height_unit}))
     return out

@@ -42,18 +42,21 @@ def cancellable(progress, cancel_event):
     return report
 
 
-def reconstruct_steps(acq, settings, *, progress=None, shown=None):
+def reconstruct_steps(acq, settings, *, progress=None, shown=None, in_3d=False):
     """The Reconstruction dock's worker body (Qt-free generator): layers first, the ground-truth errors after.
 
     ``settings`` is a :class:`~napari_skinps.reconstruction.pipeline.ReconstructionSettings`, the object
     ``skinps reconstruct`` builds from its options.
 
-    Yields ``(reconstruction, layer_data, surface, timings)`` twice: first the visible 2D layers
-    (:func:`~napari_skinps._napari.layers.reconstruction_layers` ``part="shown"``), the Surface tuple (shown in 3D
-    only) and ``{"reconstruction": s, "worker": s}`` (the pipeline's own total and this job's time up to that
-    yield); then the hidden layers (``surface`` and ``timings`` None), computed while the first are drawn. Then,
-    once ``shown`` (a ``threading.Event``, set by the dock when the layers are drawn, so the evaluation does not
-    compete with the drawing) is set or after :data:`SHOWN_TIMEOUT_S`, it evaluates and returns
+    Yields ``(reconstruction, layer_data, surface, timings)`` per batch of layers (``surface``: the Surface
+    tuple, shown in 3D only, or None): first what makes the picture, with ``{"reconstruction": s, "worker": s}``
+    (the pipeline's own total and this job's time up to that yield) — in 2D the relief, opaque and on top
+    (:func:`~napari_skinps._napari.layers.reconstruction_layers` ``part="top"``, with the albedo where the relief
+    has unknown pixels), then the visible layers under it and the Surface (``part="below"``); in 3D (``in_3d``) the
+    visible layers and the Surface at once — then the hidden layers (``part="hidden"``; ``timings`` None after
+    the first batch). After the first batch it waits until ``shown`` (a ``threading.Event``, set by the dock
+    when that batch is drawn) is set or :data:`SHOWN_TIMEOUT_S` passed, so that the GUI thread creates and draws
+    those layers (~0.1 s each) without competing with this thread; at the end it evaluates and returns
     :func:`~napari_skinps.reconstruction.pipeline.evaluate`'s dict, or ``{"_failed": message}`` when the
     evaluation raised (the reconstruction is still shown).
     """
@@ -64,13 +67,16 @@ def reconstruct_steps(acq, settings, *, progress=None, shown=None):
     rec = reconstruct(acq, settings, progress=progress)
     if progress is not None:
         progress("preparing layers", 1.0)
-    layer_data = reconstruction_layers(rec, part="shown")
-    surface = reconstruction_surface(rec, albedo=layer_data[0][0])
-    yield rec, layer_data, surface, {"reconstruction": rec.timings_s.get("total", 0.0),
-                                     "worker": time.perf_counter() - t0}
-    yield rec, reconstruction_layers(rec, part="hidden"), None, None
-    if shown is not None:
+    first = reconstruction_layers(rec, part="shown" if in_3d else "top")
+    surface = reconstruction_surface(rec, albedo=first[0][0]) if in_3d else None
+    yield rec, first, surface, {"reconstruction": rec.timings_s.get("total", 0.0), "worker": time.perf_counter() - t0}
+    if shown is not None:  # the GUI thread creates and draws the first layers meanwhile: leave it the CPU
         shown.wait(SHOWN_TIMEOUT_S)
+    if not in_3d:
+        below = reconstruction_layers(rec, part="below")
+        albedo = next(data for data, kw, _ in (*first, *below) if kw["name"] == "albedo")
+        yield rec, below, reconstruction_surface(rec, albedo=albedo), None
+    yield rec, reconstruction_layers(rec, part="hidden"), None, None
     try:
         return evaluate(rec)
     except Exception as exc:  # noqa: BLE001 (an evaluation problem must not hide the result)
@@ -78,16 +84,16 @@ def reconstruct_steps(acq, settings, *, progress=None, shown=None):
 
 
 def reconstruct_job(acq, settings, *, progress=None):
-    """:func:`reconstruct_steps` in one call: ``(reconstruction, shown + hidden layers + [surface], errors)``."""
+    """:func:`reconstruct_steps` in one call: ``(reconstruction, all layers + [surface], errors)``."""
     steps = reconstruct_steps(acq, settings, progress=progress)
-    rec, layer_data, surface, _ = next(steps)
-    _, hidden, _, _ = next(steps)
-    errors = {}
-    try:
-        next(steps)
-    except StopIteration as done:  # the generator's return value
-        errors = done.value
-    return rec, [*layer_data, *hidden, surface], errors
+    layers, surface, rec = [], None, None
+    while True:
+        try:
+            rec, layer_data, batch_surface, _ = next(steps)
+        except StopIteration as done:  # the generator's return value
+            return rec, [*layers, surface], done.value
+        layers += layer_data
+        surface = batch_surface or surface
 
 
 def load_job(path):

@@ -3,7 +3,8 @@
 
 The input is a red/green/blue reconstruction shown in the viewer (the Reconstruction dock's normals layers carry
 it, as the Interreflection dock finds it). "Compute maps" runs the analysis in a thread worker and adds
-``melanin`` and ``haemoglobin`` image layers (relative optical density, "OD"; ``residual`` hidden) over the
+``melanin`` and ``haemoglobin`` image layers (relative units of the method: the layered model's volume fractions,
+or optical density "OD" for ica/fixed; ``residual`` hidden) over the
 relief, on its pixels: the pixel size as scale, mm as units, the normals layer's translate. The ROI statistics
 table has one row per region and chromophore (mean, SD, SD/mean, area above the threshold); regions are the
 shapes of a Shapes layer (rectangles and polygons, read by :func:`._coords.shapes_rois` as in the other docks),
@@ -45,12 +46,22 @@ def pigmentation_layers(result, translate=(0.0, 0.0)) -> list[tuple]:
         kwargs = {"name": name, "scale": (ps or 1.0,) * 2, "translate": tuple(translate), "colormap": _COLORMAPS[name],
                   "contrast_limits": (lo, hi if hi > lo else lo + 1e-6), "blending": "translucent",
                   "visible": name != "residual",
-                  "metadata": {KIND_KEY: name, "unit": MAP_UNIT, "pixel_size_mm": ps,
+                  "metadata": {KIND_KEY: name, "unit": result.unit if name != "residual" else MAP_UNIT,
+                               "pixel_size_mm": ps,
                                "method": result.vectors.method}}
         if ps:
             kwargs["units"] = ("mm", "mm")
         out.append((data, kwargs, "image"))
     return out
+
+
+def _reference_text(result) -> str:
+    """What the maps are referred to and which statistics compare across acquisitions (the summary line)."""
+    same = ", ".join(result.comparable_statistics["melanin"]).replace("_", " ")
+    if result.reference == "calibrated":
+        return f"maps in {result.unit}, colour-calibrated (compare across acquisitions: {same})"
+    pinned = "median pinned at the reference skin" if result.reference == "image median" else "not colour-calibrated"
+    return f"maps in relative {result.unit}, {pinned} (compare across acquisitions: {same}; means: no)"
 
 
 def _table_value(statistics) -> dict:
@@ -61,8 +72,9 @@ def _table_value(statistics) -> dict:
              f"{s['relative_variation']['value']:.3g}",
              f"{s['area_above_threshold']['value']:.3g} {s['area_above_threshold']['unit']}"]
             for (roi, chrom), s in rows.items()]
+    unit = statistics[0]["unit"] if statistics else MAP_UNIT  # the first row is a mean: the maps' unit
     return {"data": data, "index": list(range(len(data))),
-            "columns": ["region", "chromophore", f"mean ({MAP_UNIT})", f"SD ({MAP_UNIT})", "SD/mean",
+            "columns": ["region", "chromophore", f"mean ({unit})", f"SD ({unit})", "SD/mean",
                         "area > threshold"]}
 
 
@@ -77,8 +89,9 @@ class PigmentationWidget(WorkerDockMixin, QWidget):
         self.source = ComboBox(label="reconstruction", choices=self._source_choices, nullable=True,
                                tooltip="a red/green/blue reconstruction from the Reconstruction dock")
         self.method = ComboBox(label="method", choices=sorted(VECTOR_METHODS), value=_DEFAULTS.method,
-                               tooltip="ica: chromophore directions estimated from the image (Tsumura et al.); "
-                                       "fixed: the published spectra over the LED bands")
+                               tooltip="layered: a two-layer Kubelka-Munk skin model inverted per pixel "
+                                       "(volume fractions, relative); ica: chromophore directions estimated from "
+                                       "the image (Tsumura et al.); fixed: the published spectra over the LED bands")
         self.threshold_sd = FloatSpinBox(label="threshold (SD above mean)", value=_DEFAULTS.threshold_sd,
                                          min=-10.0, max=10.0, step=0.5,
                                          tooltip="'area > threshold' counts pixels above the whole map's mean + "
@@ -164,7 +177,7 @@ class PigmentationWidget(WorkerDockMixin, QWidget):
         self.status.value = "; ".join([f"{v.method}: {int(result.mask.sum())} px, chromophore directions "
                                        f"{v.separation_deg:.0f}° apart (melanin {v.angle_to_published_deg['melanin']:.0f}°, "
                                        f"haemoglobin {v.angle_to_published_deg['haemoglobin']:.0f}° from the "
-                                       f"published); maps in relative {MAP_UNIT}", *result.notes])
+                                       f"published); {_reference_text(result)}", *result.notes])
 
     def closeEvent(self, event):  # noqa: N802 (Qt API)
         for ev in (self.viewer.layers.events.inserted, self.viewer.layers.events.removed):

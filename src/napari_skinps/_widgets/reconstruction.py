@@ -2,9 +2,9 @@
 
 A thin view over :func:`._jobs.reconstruct_steps` (``reconstruction.pipeline.reconstruct`` +
 ``_napari.layers.reconstruction_layers``, then ``reconstruction.pipeline.evaluate``, run in a napari thread worker
-so the UI stays responsive); same-named layers are updated in place. The layers are drawn as soon as they are
-ready and the ground-truth errors follow; the summary gives the time the user waited (from Run to the layers
-drawn) beside the computation. The Surface layer appears in napari's 3D mode (:class:`.viewer3d.Surface3D`).
+so the UI stays responsive); same-named layers are updated in place. The picture (the relief on top) is drawn
+first, the layers under it and the hidden ones follow, then the ground-truth errors; the summary gives the time
+the user waited (from Run to the picture drawn, and to all layers) beside the computation. The Surface layer appears in napari's 3D mode (:class:`.viewer3d.Surface3D`).
 """
 
 from __future__ import annotations
@@ -35,6 +35,18 @@ __all__ = ["ReconstructionWidget"]
 FILE_FILTER = "Acquisitions (*.skinps.tif *.txt);;All files (*)"
 
 
+def _import_run_modules() -> None:
+    """Import what a Run needs beyond this module's imports (0.2–0.4 s the first time: scipy.ndimage, OpenCV,
+    the relief's roughness filters), so that opening the dock pays for it, not the user's wait for a result."""
+    import cv2  # noqa: F401
+
+    from ..calibration import file  # noqa: F401
+    from ..interreflection import recommend  # noqa: F401
+    from ..polarisation import paths  # noqa: F401
+    from ..reconstruction import multiplex  # noqa: F401
+    from ..roughness import filters, profile  # noqa: F401
+
+
 class _ProgressRelay(QObject):
     """Carries the pipeline's progress callback from the worker thread to the GUI thread (queued signal)."""
 
@@ -61,7 +73,7 @@ class ReconstructionWidget(WorkerDockMixin, QWidget):
         self.timings: dict = {}
         self._shown = threading.Event()  # set once the layers are drawn: the evaluation may start
         self._layers_shown = False
-        self._pending: list = []  # hidden layers added once the visible ones are drawn
+        self._pending: list = []  # (layer data, surface) batches added once the first is drawn
         self._shown_layers: list = []
         self._t_run = 0.0
 
@@ -118,6 +130,7 @@ class ReconstructionWidget(WorkerDockMixin, QWidget):
         self.near_light.changed.connect(self._update_near_light_note)
         for ev in (napari_viewer.layers.events.inserted, napari_viewer.layers.events.removed):
             ev.connect(self._refresh_acquisitions)
+        _import_run_modules()
         self._refresh_acquisitions()
 
     # ----------------------------------------------------------------------------- acquisition choice
@@ -145,6 +158,8 @@ class ReconstructionWidget(WorkerDockMixin, QWidget):
             self._update_enabled()
             return
         self._shown_acquisition = acq
+        if acq is not None and acq.pixel_size_mm:  # its layers are in mm (napari builds the bar when first shown)
+            show_scale_bar(self.viewer)
         available = () if acq is None else acq.available_channels
         for ch, box in self.channel_boxes.items():
             box.enabled = ch in available
@@ -235,7 +250,7 @@ class ReconstructionWidget(WorkerDockMixin, QWidget):
         self._running_label = next((label for label, a in self._acquisition_choices() if a is acq), None)
         self._t_run = time.perf_counter()
         worker = create_worker(reconstruct_steps, acq, settings, progress=cancellable(self._report, self._cancel),
-                               shown=self._shown, _ignore_errors=True)
+                               shown=self._shown, in_3d=self.viewer.dims.ndisplay == 3, _ignore_errors=True)
         worker.yielded.connect(self._on_layers)
         self._start(worker, self._on_evaluated, "starting…", busy=False)
 
@@ -246,15 +261,16 @@ class ReconstructionWidget(WorkerDockMixin, QWidget):
             self.status.value = "cancelling…"
 
     def _on_layers(self, result) -> None:
-        """Layers are ready (the worker goes on): the visible ones are drawn first and the wait timed.
+        """A batch of layers is ready (the worker goes on): the first is drawn at once and the wait timed.
 
-        The worker yields twice: the visible layers (albedo, main height, relief) and the Surface, then the hidden
-        ones (normals, the other channels' heights), computed while the first are drawn and added after them
-        (a napari layer costs ~0.1–0.5 s of the GUI thread to create, visible or not).
+        The worker yields the picture first — in 2D the relief alone (opaque, on top), in 3D the visible layers
+        with the Surface — then the visible layers under the relief with the Surface, then the hidden ones
+        (normals, the other channels' heights), computed once the first is drawn (the worker waits meanwhile: a
+        napari layer costs ~0.1 s of the GUI thread to create, visible or not).
         """
         rec, layer_data, surface, timings = result
-        if timings is None:  # the hidden layers
-            self._pending.extend(layer_data)
+        if timings is None:  # a later batch
+            self._pending.append((layer_data, surface))
             if "wall" in self.timings:
                 self._add_pending()
             return
@@ -262,12 +278,13 @@ class ReconstructionWidget(WorkerDockMixin, QWidget):
         self.reconstruction = rec
         # results of another acquisition keep their layers: this one's get "[label]" names if they clash
         self._shown_layers = add_or_update_layers(self.viewer, layer_data, owner=self._running_label)
-        self.surface3d.set(surface, owner=self._running_label)
+        if surface is not None:
+            self.surface3d.set(surface, owner=self._running_label)
         show_scale_bar(self.viewer)
         self.timings = {**timings, "gui": time.perf_counter() - t}
         self._layers_shown = True
         self._update_enabled()
-        self.results.value = self._summary({})
+        self.results.value = self._summary({})  # with the picture: its lines may widen the dock (and the canvas)
         self.status.value = "evaluating…"
         QTimer.singleShot(0, self._on_drawn)  # runs once the event loop has drawn the new layers
 
@@ -276,21 +293,30 @@ class ReconstructionWidget(WorkerDockMixin, QWidget):
         QCoreApplication.sendPostedEvents(None, QEvent.Type.UpdateRequest)
         self.timings["wall"] = time.perf_counter() - self._t_run
         self._shown.set()
-        self._add_pending()
         if self.reconstruction is not None:
             self.results.value = self._summary({}) + "\n" + self.timing_text()
+        self._add_pending()
 
     def _add_pending(self) -> None:
+        """Add the batches that came after the first: visible ones under it, hidden ones above the lowest shown."""
         pending, self._pending = self._pending, []
-        if not pending:
-            return
-        before = set(map(id, self.viewer.layers))
-        added = [ly for ly in add_or_update_layers(self.viewer, pending, owner=self._running_label)
-                 if id(ly) not in before]
-        shown = [ly for ly in self._shown_layers if ly in self.viewer.layers]
-        if added and shown:  # in the list's order: right above the first shown (the albedo), below the relief
-            layers = self.viewer.layers
-            layers.move_multiple([layers.index(ly) for ly in added], layers.index(shown[0]) + 1)
+        layers = self.viewer.layers
+        for layer_data, surface in pending:
+            before = set(map(id, layers))
+            batch = add_or_update_layers(self.viewer, layer_data, owner=self._running_label)
+            if surface is not None:
+                self.surface3d.set(surface, owner=self._running_label)
+            added = [ly for ly in batch if id(ly) not in before]
+            shown = sorted((layers.index(ly) for ly in self._shown_layers if ly in layers))
+            visible = any(kw.get("visible", True) for _, kw, _ in layer_data)
+            # the list's order: albedo, normals, other heights, main height, relief (top): visible layers go right
+            # under the top one, hidden ones right above the lowest shown (the albedo)
+            if added and shown:
+                layers.move_multiple([layers.index(ly) for ly in added], shown[-1] if visible else shown[0] + 1)
+            if visible:
+                self._shown_layers = [*self._shown_layers, *batch]
+            else:  # the hidden layers come last
+                self.timings["all"] = time.perf_counter() - self._t_run
 
     def _summary(self, errors) -> str:
         """The pipeline's summary of the last run, and how far its frames moved when they were aligned."""
@@ -303,9 +329,9 @@ class ReconstructionWidget(WorkerDockMixin, QWidget):
         t = self.timings
         if "wall" not in t:
             return ""
-        return (f"waited {t['wall']:.2f} s from Run to the layers drawn: reconstruction {t['reconstruction']:.2f} s, "
-                f"layer data {t['worker'] - t['reconstruction']:.2f} s, drawing "
-                f"{max(t['wall'] - t['worker'], 0.0):.2f} s")
+        text = (f"waited {t['wall']:.2f} s from Run to the picture drawn: reconstruction {t['reconstruction']:.2f} s, "
+                f"layer data {t['worker'] - t['reconstruction']:.2f} s, drawing {max(t['wall'] - t['worker'], 0.0):.2f} s")
+        return text + (f"; all layers in {t['all']:.2f} s" if "all" in t else "")
 
     def _on_evaluated(self, errors) -> None:
         errors = dict(errors or {})

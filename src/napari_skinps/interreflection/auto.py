@@ -46,9 +46,9 @@ __all__ = ["AutoParams", "auto_correction", "choose_method"]
 
 #: The method of the subsurface branch and why (chosen on the bench's "train" subsurface scenes).
 BLUR_METHOD = "diffusion_deconvolution"
-BLUR_REASON = ("deconvolved by the transfer the channels show (on the six train subsurface scenes 0.46×–1.04× the "
-               "best channel, mean 0.74×; the zero-albedo extrapolation 0.65×–1.73×, mean 0.97×: the worst case "
-               "decides)")
+BLUR_REASON = ("the three channels deconvolved jointly by the blur their ratios show (on the six train subsurface "
+               "scenes 0.34×–0.89× the best channel, mean 0.69×; the zero-albedo extrapolation 0.65×–1.73×, mean "
+               "0.97×: the worst case decides)")
 
 
 @dataclass(frozen=True)

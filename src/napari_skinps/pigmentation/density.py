@@ -49,6 +49,8 @@ class AlbedoInput:
     source : str or None
         The folder read, or None for an in-memory reconstruction.
     colour_corrected : bool
+        The ColorChecker matrix was applied, here or (the calibration's ``"colour_correction"`` step) to the
+        images photometric stereo used: the albedo is in the chart's linear sRGB reflectance.
     excluded : dict
         Pixels left out and why: ``"ps_mask"``, ``"shadow_or_highlight"``, ``"albedo"`` (≤ 0 after correction).
     notes : list of str
@@ -150,8 +152,10 @@ def albedo_input(reconstruction, *, exclude_rejected: bool = True, colour_correc
         excluded["shadow_or_highlight"] = int((mask & ~full).sum())
         mask &= full
     rho = np.stack([albedo[c] for c in RGB], axis=-1).astype(np.float32, copy=False)
-    notes, corrected = [], False
-    if colour_correction:
+    # the calibration put the ColorChecker matrix into the images already (hence into the albedo)
+    corrected = calibration is None and bool(record) and "colour_correction" in (record.get("steps") or ())
+    notes = []
+    if colour_correction and not corrected:
         ccm, note = _colour_correction(record, source, calibration)
         if note:
             notes.append(note)

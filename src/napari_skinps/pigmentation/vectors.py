@@ -11,12 +11,15 @@ shading disappears and each pixel is ``m·P σ_m + h·P σ_h``: two directions t
 
 Methods (:data:`VECTOR_METHODS`)
 --------------------------------
-``"ica"``    FastICA (scikit-learn) of the pixels' plane coordinates: the two statistically independent
-             directions (Tsumura et al. 1999). Needs non-Gaussian sources (spots, nevi, erythema) and no prior
-             vectors: the published ones only *name* the components (the pairing closest to them, jointly) and
-             fix their signs (absorption positive), so the result is deterministic for a ``random_state``.
+``"ica"``    ICA of the pixels' plane coordinates: the two statistically independent directions (Tsumura
+             et al. 1999), solved exactly in 2-D (a rotation of the whitened data maximising Hyvärinen's 1998
+             negentropy approximation, odd + even terms). Needs non-Gaussian sources (spots, nevi, erythema)
+             and no prior vectors: the published ones only *name* the components (the pairing closest to them,
+             jointly) and fix their signs (absorption positive); the result is deterministic.
 ``"fixed"``  the published spectra (:mod:`.spectra`) over the rig's LED bands, linearised at typical light
              skin (:data:`REFERENCE_SKIN`): no estimation, but wrong when the skin or the camera differs.
+``"layered"`` not a pair of directions: the two-layer Kubelka–Munk model's per-pixel inversion
+             (:mod:`.layered`, the default); its entry here records the model's local directions.
 
 Public objects
 --------------
@@ -32,11 +35,13 @@ N. Tsumura, H. Haneishi, Y. Miyake, "Independent-component analysis of skin colo
 16(9), 2169–2176 (1999). N. Tsumura et al., "Image-based skin color and texture analysis/synthesis by extracting
 hemoglobin and melanin information in the skin", ACM Trans. Graph. 22(3) (SIGGRAPH 2003) 770–779.
 A. Hyvärinen, E. Oja, "Independent component analysis: algorithms and applications", Neural Networks 13 (2000).
+A. Hyvärinen, "New approximations of differential entropy for independent component analysis and projection
+pursuit", Advances in Neural Information Processing Systems 10 (1998) 273–279 (J ≈ k1 E[G1]² + k2 (E[G2] −
+E[G2(ν)])², G1 = y e^{−y²/2}, G2 = e^{−y²/2}).
 """
 
 from __future__ import annotations
 
-import warnings
 from dataclasses import dataclass, field
 from functools import lru_cache
 
@@ -48,8 +53,6 @@ __all__ = ["REFERENCE_SKIN", "VECTOR_METHODS", "ChromophoreVectors", "plane_basi
 
 #: Melanosome and blood volume fractions of light skin [J98] at which the fixed vectors are linearised.
 REFERENCE_SKIN = {"melanin": 0.03, "haemoglobin": 0.01}
-#: E[log cosh ν] of a standard normal ν (the Gaussian reference of the negentropy approximation, Hyvärinen & Oja).
-_GAUSS_LOGCOSH = 0.3745672075
 #: Two directions closer than this (|cos|) are one: the data have one colour axis, not two.
 _PARALLEL_COS = 0.995
 
@@ -154,20 +157,38 @@ def _subset(n: int, k: int) -> np.ndarray:
     return np.arange(0, n, -(-n // k))
 
 
-def _logcosh(u: np.ndarray) -> np.ndarray:
-    u = np.abs(u)
-    return u + np.log1p(np.exp(-2 * u)) - np.log(2.0)  # log cosh without overflow
+#: Hyvärinen (1998) negentropy approximation J(y) ≈ k1 E[G1(y)]² + k2 (E[G2(y)] − E[G2(ν)])², G1(y) = y e^{−y²/2}
+#: (odd: asymmetry), G2(y) = e^{−y²/2} (even: peakedness), ν standard normal (E[G2(ν)] = 1/√2).
+_K1, _K2 = 36.0 / (8.0 * np.sqrt(3.0) - 9.0), 24.0 / (16.0 * np.sqrt(3.0) - 27.0)
+
+
+def _negentropy(y: np.ndarray) -> np.ndarray:
+    """J of each row of ``y`` (..., k, N) unit-variance components, summed over the components (rows: the
+    reductions run along contiguous memory)."""
+    e = np.exp(-0.5 * y * y)
+    g1, g2 = np.mean(y * e, axis=-1), np.mean(e, axis=-1) - np.sqrt(0.5)
+    return np.sum(_K1 * g1 * g1 + _K2 * g2 * g2, axis=-1)
+
+
+def _rotation(theta) -> np.ndarray:
+    c, s = np.cos(theta), np.sin(theta)
+    return np.stack([np.stack([c, s], -1), np.stack([-s, c], -1)], axis=-2)  # rows: unmixing
 
 
 def ica_vectors(samples: np.ndarray, settings) -> ChromophoreVectors:
-    """FastICA directions of ``samples`` (N, 2) plane coordinates, named and signed by the published ones.
+    """ICA directions of ``samples`` (N, 2) plane coordinates, named and signed by the published ones.
 
-    ``settings`` gives ``random_state``, ``max_samples`` (an evenly spread subset when there are more pixels:
-    the directions are global, the subset's statistics are theirs) and ``max_iter``.
+    In two dimensions the whitened data's unmixing is a rotation by one angle θ (period 90°: swapping or
+    negating components changes nothing), so ICA is solved exactly: the θ of largest negentropy J (Hyvärinen's
+    approximation with an odd term, :data:`_K1`: pigment maps are skewed — spots only add absorption — and the
+    symmetric contrasts alone, e.g. FastICA's log cosh, let a bent (non-Beer–Lambert) mixture pull the
+    directions 5–25° off on Kubelka–Munk skin renders, docs/pigmentation.md "Independent evidence") on a 1°
+    grid, refined by a bounded scalar search. ``settings`` gives ``max_samples`` (an evenly spread subset when
+    there are more pixels: the directions are global, the subset's statistics are theirs); ``random_state`` and
+    ``max_iter`` are recorded/used as the refinement's evaluation limit; the result is deterministic.
     """
+    from scipy.optimize import minimize_scalar
     from scipy.stats import kurtosis
-    from sklearn.decomposition import FastICA
-    from sklearn.exceptions import ConvergenceWarning
 
     x = np.asarray(samples, dtype=np.float64)
     n = len(x)
@@ -179,25 +200,21 @@ def ica_vectors(samples: np.ndarray, settings) -> ChromophoreVectors:
         raise PigmentationError("the optical density varies along one colour direction only (or not at all): "
                                 "ICA finds no two chromophores (uniform skin, a grey or single-pigment region?); "
                                 "use method 'fixed'")
-    # whitened here, so that FastICA's start is ours: FastICA can stop at a saddle of its contrast, so it starts
-    # from the rotation of largest negentropy J = Σ (E[log cosh s] − E[log cosh ν])² on a 2° grid (in 2-D the
-    # unmixing is a rotation of the whitened data; J has period 90°), then refines it (deterministic)
-    z = x @ (v / np.sqrt(d))
-    theta = np.arange(45) * np.pi / 90
-    rot = np.stack([np.stack([np.cos(theta), np.sin(theta)], -1), np.stack([-np.sin(theta), np.cos(theta)], -1)],
-                   axis=1)                                                          # (T, 2, 2) rows: unmixing
-    grid = z[:: max(1, len(z) // 10000)]
-    j = np.sum((np.mean(_logcosh(grid @ rot.transpose(0, 2, 1)), axis=1) - _GAUSS_LOGCOSH) ** 2, axis=1)
-    start = rot[int(np.argmax(j))]
-    ica = FastICA(n_components=2, whiten=False, random_state=settings.random_state, max_iter=settings.max_iter,
-                  tol=1e-5, w_init=start)
-    with warnings.catch_warnings(record=True) as caught:
-        warnings.simplefilter("always", ConvergenceWarning)
-        sources = ica.fit_transform(z)
-    converged = not any(issubclass(w.category, ConvergenceWarning) for w in caught)
-    negentropy = float(np.sum((np.mean(_logcosh(sources), axis=0) - _GAUSS_LOGCOSH) ** 2))
+    z = np.ascontiguousarray((x @ (v / np.sqrt(d))).T)                          # (2, N) whitened
+    # coarse: 1° steps over the 90° period on ≤ 4000 pixels; fine: ±1° on ≤ 20 000 (J is smooth in θ)
+    grid = np.ascontiguousarray(z[:, :: max(1, z.shape[1] // 4000)])
+    fine = np.ascontiguousarray(z[:, :: max(1, z.shape[1] // 20000)])
+    theta = np.arange(90) * (np.pi / 180)
+    j = _negentropy(_rotation(theta) @ grid)                                    # (90, 2, n) at once
+    t0 = float(theta[int(np.argmax(j))])
+    step = np.pi / 180
+    opt = minimize_scalar(lambda t: -_negentropy(_rotation(t) @ fine), bounds=(t0 - step, t0 + step),
+                          method="bounded", options={"xatol": 1e-4, "maxiter": int(settings.max_iter)})
+    w = _rotation(float(opt.x))
+    sources = w @ z                                                             # (2, N)
+    negentropy = float(-opt.fun)
     # x = sources @ W @ diag(√d) vᵀ (W orthogonal): its rows are the components' directions in the plane
-    a = (ica.components_ @ (np.sqrt(d)[:, None] * v.T)).T
+    a = (w @ (np.sqrt(d)[:, None] * v.T)).T
     a = a / np.linalg.norm(a, axis=0)
     if abs(a[:, 0] @ a[:, 1]) > _PARALLEL_COS:
         raise PigmentationError("the optical density varies along one colour direction only: ICA finds no two "
@@ -207,14 +224,31 @@ def ica_vectors(samples: np.ndarray, settings) -> ChromophoreVectors:
     i_m = 0 if cos[0, 0] + cos[1, 1] >= cos[1, 0] + cos[0, 1] else 1  # the joint pairing closest to published
     dm, dh = a[:, i_m], a[:, 1 - i_m]
     dm, dh = dm * np.sign(dm @ pm), dh * np.sign(dh @ ph)  # absorption increases along the published vector
-    k = kurtosis(sources, axis=0)
+    k = kurtosis(sources, axis=1)
     return ChromophoreVectors("ica", dm, dh, {"melanin": _angle_deg(dm, pm), "haemoglobin": _angle_deg(dh, ph)},
-                              {"iterations": int(ica.n_iter_), "converged": converged, "samples": int(len(x)),
-                               "negentropy": round(negentropy, 6),
+                              {"iterations": int(opt.nfev), "converged": bool(opt.success), "samples": int(len(x)),
+                               "negentropy": round(negentropy, 6), "contrast": "Hyvarinen 1998 (odd + even)",
                                "random_state": int(settings.random_state),
                                "excess_kurtosis": {"melanin": round(float(k[i_m]), 4),
                                                    "haemoglobin": round(float(k[1 - i_m]), 4)}})
 
 
-#: Direction methods: name → ``(plane samples (N, 2), settings) -> ChromophoreVectors``.
-VECTOR_METHODS = {"ica": ica_vectors, "fixed": fixed_vectors}
+def layered_vectors(samples: np.ndarray, settings) -> ChromophoreVectors:
+    """The layered model's local directions at :data:`REFERENCE_SKIN`, for the record (``samples`` unused): the
+    ``"layered"`` maps are not a linear unmixing but the model's inversion (:mod:`.layered`)."""
+    from .layered import local_directions
+
+    basis = plane_basis()
+    jac = local_directions()
+    dm, dh = _unit(basis @ jac[:, 0]), _unit(basis @ jac[:, 1])
+    pm, ph = _published_plane()
+    return ChromophoreVectors("layered", dm, dh, {"melanin": _angle_deg(dm, pm), "haemoglobin": _angle_deg(dh, ph)},
+                              {"model": "two-layer Kubelka-Munk (pigmentation/layered.py)",
+                               "reference_skin": dict(REFERENCE_SKIN),
+                               "melanin_rgb_od_per_fraction": jac[:, 0].round(4).tolist(),
+                               "haemoglobin_rgb_od_per_fraction": jac[:, 1].round(4).tolist()})
+
+
+#: Direction methods: name → ``(plane samples (N, 2), settings) -> ChromophoreVectors``. ``"layered"`` is the
+#: layered model's inversion (:mod:`.layered`); its entry records the model's local directions.
+VECTOR_METHODS = {"layered": layered_vectors, "ica": ica_vectors, "fixed": fixed_vectors}

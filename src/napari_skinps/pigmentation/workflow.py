@@ -1,20 +1,25 @@
 """The pigmentation stage as one Qt-free run (settings → result → output folder), shared by the CLI and the dock.
 
 ``run_pigmentation(reconstruction, PigmentationSettings(), rois=None)`` reads the red, green, blue albedo of a
-reconstruction (:mod:`.density`), takes its optical density ``OD = −ln ρ``, projects it on the plane orthogonal
-to (1, 1, 1) (the shading direction), finds the melanin and haemoglobin directions there (:mod:`.vectors`:
-ICA or the published vectors) and solves each pixel for its two coordinates. By default the density is first
-low-passed over 1 px inside the mask (camera noise, ``smoothing_px``) and the colour shift one-bounce
-interreflection leaves in the albedo is removed from the maps (``interreflection_correction``; both in
-:mod:`.density`, measured in docs/pigmentation.md).
+reconstruction (:mod:`.density`), takes its optical density ``OD = −ln ρ`` and low-passes it over 1 px inside the
+mask (camera noise, ``smoothing_px``). The default method ``"layered"`` inverts a two-layer Kubelka–Munk skin
+model per pixel (:mod:`.layered`: the epidermis' own remittance adds to the dermis', which bends −ln ρ), leaving
+out the density's shift along the albedo that interreflection causes; its maps are the model's melanosome and
+blood volume fractions, of a colour-calibrated reflectance albedo (``reference`` "calibrated": means compare
+across acquisitions) or relative (``"image median"``: the median pinned at the reference light skin; only spreads
+and areas compare, :attr:`PigmentationResult.comparable_statistics`). The linear methods
+(:mod:`.vectors`: ICA, Tsumura et al., or the published vectors) project OD on the plane orthogonal to
+(1, 1, 1) (the shading direction), find the two directions there and solve each pixel for its coordinates; the
+colour shift of one-bounce interreflection is removed from their maps (``interreflection_correction``,
+:mod:`.density`). Measured in docs/pigmentation.md.
 
-Units (relative): a map's value is the optical density (natural log) along its chromophore's *unit* direction in
-that plane, "OD" for short. It is proportional to the chromophore's concentration × path length, with a
-factor that differs between the two chromophores and depends on the skin and camera; without a spectral
-calibration the maps compare pixels, regions and visits of one rig, not skins of different rigs or absolute
-concentrations. The zero is albedo 1 in every channel (no absorption): a mean, and the relative variation
-SD/mean, are meaningful only when the albedo is a reflectance (flat field on a white target); an unknown
-gain per channel shifts the zero. The residual map is the shading/intensity component removed first:
+Units of the linear methods (relative): a map's value is the optical density (natural log) along its
+chromophore's *unit* direction in that plane, "OD" for short. It is proportional to the chromophore's
+concentration × path length, with a factor that differs between the two chromophores and depends on the skin
+and camera; without a spectral calibration the maps compare pixels, regions and visits of one rig, not skins of
+different rigs or absolute concentrations. The zero is albedo 1 in every channel (no absorption): a mean, and
+the relative variation SD/mean, are meaningful only when the albedo is a reflectance (flat field on a white
+target); an unknown gain per channel shifts the zero. The residual map (every method) is the grey component
 ``OD·(1, 1, 1)/√3``, zero mean; it is flat on ideal PS albedo and shows the shading PS left in it.
 
 Public objects
@@ -24,7 +29,8 @@ PigmentationResult     melanin, haemoglobin, residual (H, W) float32 (NaN outsid
 run_pigmentation       the analysis (+ per-ROI statistics).
 write_pigmentation     melanin.tif, haemoglobin.tif, residual.tif (float32, pixel size) + pigmentation.json.
 statistics_table       the statistics as text lines (the CLI prints them, the dock shows them).
-CHROMOPHORES, MAP_UNIT, STATISTICS   names in the statistics rows.
+CHROMOPHORES, MAP_UNIT, MAP_UNITS, STATISTICS   names in the statistics rows (MAP_UNITS: per method).
+REFERENCES             what a result's values are referred to (``result.reference``).
 """
 
 from __future__ import annotations
@@ -38,13 +44,18 @@ from pathlib import Path
 import numpy as np
 
 from .errors import PigmentationError
+from .reference import REFERENCES, choose_reference
+from .reference import comparable_statistics as _comparable
 
-__all__ = ["CHROMOPHORES", "MAP_UNIT", "STATISTICS", "PigmentationResult", "PigmentationSettings",
-           "check_pigmentation_output", "run_pigmentation", "statistics_table", "write_pigmentation"]
+__all__ = ["CHROMOPHORES", "MAP_UNIT", "MAP_UNITS", "REFERENCES", "STATISTICS", "PigmentationResult",
+           "PigmentationSettings", "check_pigmentation_output", "run_pigmentation", "statistics_table",
+           "write_pigmentation"]
 
 CHROMOPHORES = ("melanin", "haemoglobin")
-#: Unit of the maps (module docstring).
+#: Unit of the linear methods' maps (module docstring).
 MAP_UNIT = "OD"
+#: Unit of the maps per method: the layered model's are its volume fractions (relative, :mod:`.layered`).
+MAP_UNITS = {"layered": "volume fraction", "ica": MAP_UNIT, "fixed": MAP_UNIT}
 #: Statistics per ROI and chromophore (Antera-like): mean, SD, SD/mean, area above the threshold, the threshold.
 STATISTICS = ("mean", "sd", "relative_variation", "area_above_threshold", "threshold")
 WHOLE_MAP = "whole map"
@@ -52,6 +63,14 @@ WHOLE_MAP = "whole map"
 _GAUSSIAN_KURTOSIS = 0.2
 _FILES = ("melanin.tif", "haemoglobin.tif", "residual.tif", "pigmentation.json")
 _FORMAT = "napari-skinps/pigmentation/1"
+_LINEAR_NOTE = ("relative: optical density (natural log) along each chromophore's unit direction in the plane "
+                "orthogonal to (1, 1, 1); see docs/pigmentation.md")
+_LAYERED_NOTE = ("relative: melanosome and blood volume fractions of a two-layer Kubelka-Munk model, the image's "
+                 "median pinned at the reference light skin (0.03, 0.01); compare pixels and regions of one image, "
+                 "not absolute contents; see docs/pigmentation.md")
+_CALIBRATED_NOTE = ("melanosome and blood volume fractions of a two-layer Kubelka-Munk model of the colour-"
+                    "calibrated albedo (a reflectance: nothing pinned); means compare across acquisitions of one "
+                    "calibration; see docs/pigmentation.md")
 
 
 @dataclass(frozen=True)
@@ -61,8 +80,10 @@ class PigmentationSettings:
     Parameters
     ----------
     method : str
-        Chromophore directions, one of :data:`~napari_skinps.pigmentation.vectors.VECTOR_METHODS`: ``"ica"``
-        (estimated from the image, default) or ``"fixed"`` (published spectra).
+        One of :data:`~napari_skinps.pigmentation.vectors.VECTOR_METHODS`: ``"layered"`` (default: the two-layer
+        Kubelka–Munk model inverted per pixel, :mod:`.layered`; on the independent Kubelka–Munk renders melanin
+        r 0.99, haemoglobin 0.955–0.965 against 0.80–0.89 for ICA, docs/pigmentation.md), or a linear unmixing
+        of −ln ρ with directions ``"ica"`` (estimated from the image) or ``"fixed"`` (published spectra).
     exclude_rejected : bool
         Leave out pixels where photometric stereo rejected a shadowed or saturated observation.
     colour_correction : bool
@@ -78,16 +99,20 @@ class PigmentationSettings:
         (FWHM 2.4 px) lifts melanin's correlation with its truth from 0.925 to 0.98 on the ±20 % skins
         (docs/pigmentation.md "Noise").
     interreflection_correction : bool
-        Remove the chromatic trace of interreflection from the maps: the grey (1, 1, 1) part of the density that
+        ``"layered"``: leave out the density's shift along the albedo (−kρ, one-bounce interreflection) instead of
+        the direction normal to the model's surface (haemoglobin's r with the relief's high-pass −0.03…+0.02
+        with it, −0.12…−0.24 without, on the independent renders). Linear methods: remove the chromatic trace
+        of interreflection from the maps: the grey (1, 1, 1) part of the density that
         the two pigments do not explain is read as a one-bounce gain 1 + kρ per channel and its colour part,
         along each pixel's albedo ρ, is added back (:func:`~napari_skinps.pigmentation.density.
         remove_interreflection`). On faint pigment the melanin map's correlation with the relief's high-pass goes
         from −0.20 to −0.03 (its truth: −0.05).
     random_state, max_samples, max_iter : int
-        ICA: seed (the result is deterministic), pixels used at most (a fixed random subset), iterations.
+        ICA: recorded seed (the exact 2-D solution draws no random numbers: deterministic), pixels used at most
+        (an evenly spread subset), evaluations of the angle's refinement at most.
     """
 
-    method: str = "ica"
+    method: str = "layered"
     smoothing_px: float = 1.0
     interreflection_correction: bool = True
     exclude_rejected: bool = True
@@ -123,7 +148,7 @@ class PigmentationResult:
     Attributes
     ----------
     melanin, haemoglobin, residual : (H, W) float32 ndarray
-        In :data:`MAP_UNIT` (module docstring); NaN outside ``mask``.
+        In :attr:`unit` (module docstring; the residual in OD); NaN outside ``mask``.
     mask : (H, W) bool ndarray
     vectors : ChromophoreVectors
     statistics : list of dict
@@ -140,6 +165,9 @@ class PigmentationResult:
     corrections : dict
         The density's low-pass σ and, with the interreflection correction, its fit (:func:`~napari_skinps.
         pigmentation.density.remove_interreflection`).
+    reference : str
+        One of :data:`REFERENCES`: what the values are referred to, hence what compares across acquisitions
+        (:attr:`comparable_statistics`).
     """
 
     melanin: np.ndarray
@@ -156,12 +184,27 @@ class PigmentationResult:
     notes: list = field(default_factory=list)
     timings_s: dict = field(default_factory=dict)
     corrections: dict = field(default_factory=dict)
+    reference: str = "image median"
 
     def map(self, chromophore: str) -> np.ndarray:
         """The map of ``"melanin"``, ``"haemoglobin"`` or ``"residual"``."""
         if chromophore not in (*CHROMOPHORES, "residual"):
             raise PigmentationError(f"no map {chromophore!r}; there are {[*CHROMOPHORES, 'residual']}")
         return getattr(self, chromophore)
+
+    @property
+    def unit(self) -> str:
+        """Unit of the melanin and haemoglobin maps (:data:`MAP_UNITS`)."""
+        return MAP_UNITS.get(self.vectors.method, MAP_UNIT)
+
+    @property
+    def comparable_statistics(self) -> dict:
+        """Per chromophore, the :data:`STATISTICS` that compare across acquisitions (visits, subjects of one rig)
+        for this result's :attr:`reference` and method (:func:`~napari_skinps.pigmentation.reference.
+        comparable_statistics`: SD and areas above a threshold always; means only ``"calibrated"``, with
+        ``layered`` or ``fixed``). ``{"melanin": tuple of str, "haemoglobin": tuple of str}``."""
+        return _comparable(self.vectors.method, self.reference, tuple(self.settings.thresholds or ()),
+                           chromophores=CHROMOPHORES, statistics=STATISTICS)
 
 
 def _rois(rois, pixel_size_mm):
@@ -173,7 +216,8 @@ def _rois(rois, pixel_size_mm):
             for r in ([spec] if isinstance(spec, ROI) else parse_roi_spec(spec, pixel_size_mm=pixel_size_mm))]
 
 
-def _statistics(maps: dict, mask, whole: dict, regions: dict, thresholds: dict, pixel_size_mm) -> list[dict]:
+def _statistics(maps: dict, mask, whole: dict, regions: dict, thresholds: dict, pixel_size_mm,
+                unit: str = MAP_UNIT) -> list[dict]:
     """Rows of :data:`STATISTICS`; ``whole``: each map's valid values (the whole-map region, gathered once)."""
     area_unit, px_area = ("mm²", pixel_size_mm ** 2) if pixel_size_mm else ("px²", 1.0)
     rows = []
@@ -184,9 +228,9 @@ def _statistics(maps: dict, mask, whole: dict, regions: dict, thresholds: dict, 
             mean = float(v.mean()) if v.size else float("nan")
             sd = float(v.std()) if v.size else float("nan")
             rel = sd / mean if v.size and mean != 0 else float("nan")
-            values = {"mean": (mean, MAP_UNIT), "sd": (sd, MAP_UNIT), "relative_variation": (rel, "1"),
+            values = {"mean": (mean, unit), "sd": (sd, unit), "relative_variation": (rel, "1"),
                       "area_above_threshold": (float((v > thresholds[chrom]).sum() * px_area), area_unit),
-                      "threshold": (float(thresholds[chrom]), MAP_UNIT)}
+                      "threshold": (float(thresholds[chrom]), unit)}
             rows += [{"roi": name, "chromophore": chrom, "statistic": s, "value": values[s][0],
                       "unit": values[s][1]} for s in STATISTICS]
     return rows
@@ -241,18 +285,29 @@ def run_pigmentation(reconstruction, settings: PigmentationSettings = Pigmentati
     samples = np.stack([o.ravel()[valid] for o in od], axis=-1).astype(np.float64) @ basis.T
     vectors = VECTOR_METHODS[settings.method](samples, settings)     # (N, 2): shading (1, 1, 1) removed
     t2 = time.perf_counter()
-    mixing = np.stack([vectors.melanin, vectors.haemoglobin], axis=1)
-    # OD → plane → (melanin, haemoglobin), and the grey component: one (3, 3) map of the three OD planes
-    project = np.concatenate([np.linalg.inv(mixing) @ basis, np.full((1, 3), 1 / np.sqrt(3))]).astype(np.float32)
-    maps = {name: project[i, 0] * od[0] + project[i, 1] * od[1] + project[i, 2] * od[2]
-            for i, name in enumerate(("melanin", "haemoglobin", "residual"))}
     inside = mask.ravel()
     corrections = {"smoothing_px": float(settings.smoothing_px)}
-    if settings.interreflection_correction:
+    notes = list(inp.notes)
+    reference = choose_reference(settings.method, inp, notes)
+    if settings.method == "layered":
+        from .layered import layered_maps
+
+        # calibrated: the albedo is a reflectance, the gain 1, the density offset q 0 (nothing pinned)
+        mel, hb, corrections["layered"] = layered_maps(od, valid, interreflection=settings.interreflection_correction,
+                                                       offset=np.zeros(3) if reference == "calibrated" else None)
+        g = np.float32(1 / np.sqrt(3))
+        maps = {"melanin": mel, "haemoglobin": hb, "residual": g * od[0] + g * od[1] + g * od[2]}
+    else:
+        mixing = np.stack([vectors.melanin, vectors.haemoglobin], axis=1)
+        # OD → plane → (melanin, haemoglobin), and the grey component: one (3, 3) map of the three OD planes
+        project = np.concatenate([np.linalg.inv(mixing) @ basis,
+                                  np.full((1, 3), 1 / np.sqrt(3))]).astype(np.float32)
+        maps = {name: project[i, 0] * od[0] + project[i, 1] * od[1] + project[i, 2] * od[2]
+                for i, name in enumerate(("melanin", "haemoglobin", "residual"))}
+    if settings.interreflection_correction and settings.method != "layered":
         maps["melanin"], maps["haemoglobin"], corrections["interreflection"] = remove_interreflection(
             od, maps, project[:2], valid)
     maps["residual"] -= np.float32(maps["residual"].ravel()[inside].mean(dtype=np.float64))
-    notes = list(inp.notes)
     if vectors.details.get("converged") is False:
         notes.append(f"ICA did not converge in {settings.max_iter} iterations: the directions may be unreliable")
     kurt = vectors.details.get("excess_kurtosis")
@@ -267,12 +322,12 @@ def run_pigmentation(reconstruction, settings: PigmentationSettings = Pigmentati
     for c in CHROMOPHORES:
         if not np.isfinite(thresholds[c]):
             thresholds[c] = float(whole[c].mean() + settings.threshold_sd * whole[c].std())
-    stats = _statistics(maps, mask, whole, regions, thresholds, inp.pixel_size_mm)
+    stats = _statistics(maps, mask, whole, regions, thresholds, inp.pixel_size_mm, MAP_UNITS[settings.method])
     t3 = time.perf_counter()
     return PigmentationResult(maps["melanin"], maps["haemoglobin"], maps["residual"], mask, vectors, stats,
                               inp.pixel_size_mm, settings, inp.source, inp.colour_corrected, inp.excluded, notes,
                               {"density": t1 - t0, "vectors": t2 - t1, "maps_and_statistics": t3 - t2,
-                               "total": t3 - t0}, corrections)
+                               "total": t3 - t0}, corrections, reference)
 
 
 def statistics_table(result: PigmentationResult) -> list[str]:
@@ -283,8 +338,9 @@ def statistics_table(result: PigmentationResult) -> list[str]:
     lines = []
     for (roi, chrom), s in rows.items():
         area, unit = s["area_above_threshold"]
-        lines.append(f"{roi}: {chrom}: mean {s['mean'][0]:.4g} {MAP_UNIT}, SD {s['sd'][0]:.3g} {MAP_UNIT}, "
-                     f"SD/mean {s['relative_variation'][0]:.3g}, area > {s['threshold'][0]:.3g} {MAP_UNIT}: "
+        u = s["mean"][1]
+        lines.append(f"{roi}: {chrom}: mean {s['mean'][0]:.4g} {u}, SD {s['sd'][0]:.3g} {u}, "
+                     f"SD/mean {s['relative_variation'][0]:.3g}, area > {s['threshold'][0]:.3g} {u}: "
                      f"{area:.3g} {unit}")
     return lines
 
@@ -295,12 +351,14 @@ def pigmentation_report(result: PigmentationResult) -> dict:
 
     return {"format": _FORMAT, "software": {"napari-skinps": __version__},
             "created": time.strftime("%Y-%m-%dT%H:%M:%S%z"), "source": result.source,
-            "settings": dataclasses.asdict(result.settings), "map_unit": MAP_UNIT,
-            "units_note": "relative: optical density (natural log) along each chromophore's unit direction in the "
-                          "plane orthogonal to (1, 1, 1); see docs/pigmentation.md",
+            "settings": dataclasses.asdict(result.settings), "map_unit": result.unit,
+            "units_note": _LINEAR_NOTE if result.vectors.method != "layered" else (
+                _CALIBRATED_NOTE if result.reference == "calibrated" else _LAYERED_NOTE),
             "pixel_size_mm": result.pixel_size_mm, "shape": list(result.mask.shape),
             "valid_pixels": int(result.mask.sum()), "excluded_pixels": result.excluded,
-            "colour_corrected": result.colour_corrected, "vectors": result.vectors.to_dict(),
+            "colour_corrected": result.colour_corrected, "reference": result.reference,
+            "comparable_statistics": {c: list(v) for c, v in result.comparable_statistics.items()},
+            "vectors": result.vectors.to_dict(),
             "statistics": result.statistics, "corrections": result.corrections, "notes": result.notes,
             "timings_s": {k: round(v, 4) for k, v in result.timings_s.items()}}
 
@@ -343,6 +401,7 @@ def write_pigmentation(result: PigmentationResult, out_dir, *, overwrite: bool =
     with output_folder(out_dir, **_folder_args(overwrite, inputs)) as tmp:
         for name in ("melanin", "haemoglobin", "residual"):
             write_height_tiff(tmp / f"{name}.tif", result.map(name), pixel_size_mm=result.pixel_size_mm,
-                              unit=MAP_UNIT, extra={"quantity": name, "method": result.vectors.method})
+                              unit=result.unit if name != "residual" else MAP_UNIT,
+                              extra={"quantity": name, "method": result.vectors.method})
         (tmp / "pigmentation.json").write_text(text, encoding="utf-8")
     return Path(out_dir)

@@ -12,6 +12,7 @@ Modules
     near_light          Near point-light (LED) PS: the LED model, leds.txt, per-pixel light fields (Quéau et al. 2018).
     near_light_solver   The near-light PS solver: per-pixel lights from the height ↔ PS ↔ integration.
     photometric_stereo  Lambertian photometric stereo: surface normals and albedo from K images under known lights.
+    silhouette_motion   The motion of a frame from the object's outline: textureless objects on a dark background.
     pipeline            The reconstruction pipeline shared by the CLI and the napari dock: acquisition → per-channel ...
     writing             Writing a reconstruction: the public output layout, at once or channel by channel.
 """

@@ -17,17 +17,20 @@ Registration of frame ``k`` (:mod:`.motion_estimation`; log images, so albedo an
    tile (3-point Gaussian peak fit); tiles without a clear peak (peak-to-sidelobe ratio < :data:`MIN_PSR`) are
    left out; a Euclidean motion (shift + small rotation about the image centre) is fitted to the others by
    Tukey-reweighted least squares; the frame is warped by the estimate and the residual measured again;
-3. optionally (``refine``) registration ↔ PS: each frame against its rendering from the other frames'
-   Lambertian PS under its own light, which removes the lighting difference.
+3. where the tiles found no texture (a smooth ball), the object's outline against a dark background
+   (:mod:`.silhouette_motion`), applied when it shows more motion than its own error;
+4. registration ↔ PS (``refine``; automatic with 6 frames or more when a frame's tiles disagree or found no
+   texture): each frame against its rendering from the other frames' Lambertian PS under its own light, which
+   removes the lighting difference.
 
 The frames are then warped with :func:`cv2.warpAffine` (bicubic), each frame's light direction is rotated by
 its rotation (the normals of a rotated surface rotate with it, ``n_k·l = n·R(−θ) l``) and the mask keeps the
 pixels every frame sees. When the capture record says each channel was its own exposure (the rig's sequential
 colours: 4 lights × R, G, B = 12 frames), each (image, channel) is registered and warped on its own. Motion larger than :data:`MAX_SHIFT_FRACTION` of the smaller image side or
 :data:`MAX_ROTATION_DEG` is refused (:class:`AlignmentError`). A frame on which fewer than
-:data:`MIN_TILE_FRACTION` of the tiles agree (no texture, e.g. a smooth ball) is left in place and reported as not
-measured. What is not corrected: non-rigid motion (skin stretching, a frown), motion within a frame (blur),
-out-of-plane tilt and scale changes, and the change of a near LED's position relative to the moved patch
+:data:`MIN_TILE_FRACTION` of the tiles agree and whose outline shows no motion beyond its error is left in
+place and reported as not measured. What is not corrected: non-rigid motion (skin stretching, a frown), motion
+within a frame (blur), out-of-plane tilt and scale changes, and the change of a near LED's position relative to the moved patch
 (docs/motion.md).
 
 Public objects
@@ -82,12 +85,19 @@ class AlignmentResult:
 # ----------------------------------------------------------------------------------- representation
 def registration_frames(acq) -> np.ndarray:
     """(K, H, W) float32 linear images registration works on: the channels summed (every channel moved
-    together)."""
-    # raw counts: a per-frame or per-channel scale (light intensity, exposure) does not move a correlation peak
-    raw = acq.images
-    out = raw[..., 0].astype(np.float32)
+    together), each divided by its light's intensity when the acquisition has them."""
+    # a scale does not move a correlation peak or an outline, but the registration ↔ PS rendering compares
+    # frames with each other: equal light intensities (DiLiGenT's differ by up to 3×)
+    raw, li = acq.images, acq.light_intensities
+    if li is None:
+        out = raw[..., 0].astype(np.float32)
+        for c in range(1, raw.shape[-1]):
+            out += raw[..., c]
+        return out
+    scale = (1.0 / li).astype(np.float32)  # (K, C)
+    out = raw[..., 0] * scale[:, 0, None, None]
     for c in range(1, raw.shape[-1]):
-        out += raw[..., c]
+        out += raw[..., c] * scale[:, c, None, None]
     return out
 
 
@@ -160,6 +170,9 @@ def alignment_summary(report: dict | None) -> str:
     unmeasured = [f["frame"] for f in frames if not f.get("measured", True)]
     text = (f"aligned {len(frames)} frames to frame {report['reference_frame']}: largest shift {shift:.2f} px, "
             f"largest rotation {rot:.2f}°, lowest quality {quality:.2f}")
+    outline = sum(f.get("method") == "silhouette" and f.get("measured", True) for f in frames)
+    if outline:
+        text += f"; {outline} frame(s) measured from the object's outline"
     if unmeasured:
         text += (f"; {len(unmeasured)} frame(s) without enough texture to measure left in place "
                  f"({', '.join(map(str, unmeasured[:8]))}{' …' if len(unmeasured) > 8 else ''})")

@@ -1,12 +1,14 @@
 """Motion estimation between differently lit frames: phase-doubled tile correlations, Euclidean fit,
-optional registration ↔ PS passes (the method: :mod:`napari_skinps.reconstruction.alignment`, docs/motion.md).
+registration ↔ PS passes, the object's outline where there is no texture (the method:
+:mod:`napari_skinps.reconstruction.alignment`, docs/motion.md).
 
 Public objects
 --------------
 estimate_motion   the motion of every frame relative to the reference (FrameMotion records).
 FrameMotion       the motion of one frame: dx, dy (px, y up), rotation, quality, whether it was measured.
 AlignmentError    motion too large to correct.
-MAX_SHIFT_FRACTION, MAX_ROTATION_DEG, MIN_PSR, MIN_TILE_FRACTION, TILES_PER_AXIS   the limits.
+MAX_SHIFT_FRACTION, MAX_ROTATION_DEG, MIN_PSR, MIN_TILE_FRACTION, MIN_REFINE_FRAMES, REFINE_RESIDUAL_PX,
+MIN_OUTLINE_SHIFT_PX, TILES_PER_AXIS   the limits.
 """
 
 from __future__ import annotations
@@ -20,8 +22,9 @@ import scipy.fft as sfft
 
 from ..errors import SkinpsError
 
-__all__ = ["MAX_ROTATION_DEG", "MAX_SHIFT_FRACTION", "MIN_PSR", "MIN_TILE_FRACTION", "TILES_PER_AXIS",
-           "AlignmentError", "FrameMotion", "estimate_motion"]
+__all__ = ["MAX_ROTATION_DEG", "MAX_SHIFT_FRACTION", "MIN_OUTLINE_SHIFT_PX", "MIN_PSR", "MIN_REFINE_FRAMES",
+           "MIN_TILE_FRACTION", "REFINE_RESIDUAL_PX", "TILES_PER_AXIS", "AlignmentError", "FrameMotion",
+           "estimate_motion"]
 
 #: Largest shift corrected, as a fraction of the smaller image side: beyond it the frames share too little of
 #: the patch (the tiles' correlation peaks leave their unambiguous range) and the lost border grows.
@@ -37,6 +40,14 @@ MIN_PSR = 6.0
 #: Fraction of the tiles that must show a clear peak and agree on a frame's motion for it to be measured; a
 #: frame below it (a textureless object such as a smooth ball) is left in place and reported as not measured.
 MIN_TILE_FRACTION = 0.5
+#: Fewest single-light frames for the automatic registration ↔ PS pass (the others must predict a frame well).
+MIN_REFINE_FRAMES = 6
+#: RMS disagreement of the tiles (px) above which the automatic registration ↔ PS pass runs.
+REFINE_RESIDUAL_PX = 0.25
+#: Smallest motion (px, of the object's centroid) an outline fit must show to be applied: its error on real frames
+#: reached 1.3–1.6 px (the rim's brightness moves the outline with the light); a still DiLiGenT ball "moved" by up to
+#: 1.2 px, which cost 0.45° against the true normals, and a smooth object's PS tolerates 1 px (+0.07° on the ball).
+MIN_OUTLINE_SHIFT_PX = 1.5
 
 
 class AlignmentError(SkinpsError, ValueError):
@@ -60,7 +71,11 @@ class FrameMotion:
     tiles : int
         Tiles that show a clear peak and agree with the fitted motion.
     measured : bool
-        False: too few tiles agreed (:data:`MIN_TILE_FRACTION`), the frame is left in place (motion 0).
+        False: too few tiles agreed (:data:`MIN_TILE_FRACTION`) and the outline did not measure it either; the
+        frame is left in place (motion 0).
+    method : str
+        "tiles" (phase-doubled tile correlations) or "silhouette" (the object's outline; then ``tiles`` counts
+        the agreeing outline points and ``residual_px`` is their RMS distance from the reference's outline).
     """
 
     frame: int
@@ -71,11 +86,13 @@ class FrameMotion:
     residual_px: float
     tiles: int
     measured: bool = True
+    method: str = "tiles"
 
     def as_dict(self) -> dict:
         return {"frame": self.frame, "dx_px": round(self.dx_px, 4), "dy_px": round(self.dy_px, 4),
                 "rotation_deg": round(self.rotation_deg, 5), "quality": round(self.quality, 4),
-                "residual_px": round(self.residual_px, 4), "tiles": self.tiles, "measured": self.measured}
+                "residual_px": round(self.residual_px, 4), "tiles": self.tiles, "measured": self.measured,
+                "method": self.method}
 
 
 # ----------------------------------------------------------------------------------- representation
@@ -178,7 +195,7 @@ def _tile_layout(shape, mask, tile: int | None):
     else:
         rows, cols = np.flatnonzero(mask.any(axis=1)), np.flatnonzero(mask.any(axis=0))
         r0, r1, c0, c1 = rows[0], rows[-1] + 1, cols[0], cols[-1] + 1
-    side = int(tile or np.clip(min(r1 - r0, c1 - c0) // 8, 32, 64))
+    side = int(tile or np.clip(min(r1 - r0, c1 - c0) // 3, 32, 64))
     side = min(side, H, W)
 
     def starts(a0, a1, size):
@@ -251,7 +268,7 @@ def _predictions(linear, Ms, light_dirs):
 
 
 def estimate_motion(frames, *, reference: int = 0, mask=None, light_dirs=None, tile: int | None = None,
-                    iterations: int = 2, refine: int = 0,
+                    iterations: int = 2, refine: int | None = None, silhouette: bool = True,
                     band_cycles_px: tuple[float, float] = (0.02, 0.3)) -> tuple[FrameMotion, ...]:
     """The motion of every frame relative to ``frames[reference]``.
 
@@ -267,15 +284,21 @@ def estimate_motion(frames, *, reference: int = 0, mask=None, light_dirs=None, t
     light_dirs : (K, 3) array_like, optional
         One light per frame: enables the ``refine`` passes (registration ↔ PS). None: phase-doubled only.
     tile : int, optional
-        Tile side in pixels; default an eighth of the bounding box's smaller side, clipped to 32–64.
+        Tile side in pixels; default a third of the bounding box's smaller side, clipped to 32–64 (on the real
+        UW cat, 64-px tiles measured every frame where 32-px tiles left a third unmeasured).
     iterations : int
         Tile refinements (warp by the estimate, measure the residual) per stage.
-    refine : int
-        Passes registering each frame to its rendering from the other frames' PS (needs ``light_dirs`` and
-        4 frames or more): this removes the lighting difference. Default 0: on the 4-light skin render it
-        did not reduce the error (0.085 vs 0.080 px at the corners: three frames predict the fourth with
-        their noise and shadows), and on the smooth DiLiGenT ball it measured spurious shifts (0.3–0.5 px).
-        The rendering takes the frames as they are: give frames of equal light intensity and exposure.
+    refine : int, optional
+        Passes registering each frame to its rendering from the other frames' PS (needs ``light_dirs``).
+        None (default): one pass when there are at least :data:`MIN_REFINE_FRAMES` frames and a frame was not
+        measured or its tiles disagree by more than :data:`REFINE_RESIDUAL_PX` (real objects: their shading
+        changes with the light more than skin relief does; on the UW objects the pass brought the unmeasured
+        frames in and halved the error), else none (on the 4-light skin render it did not lower the error:
+        0.085 vs 0.080 px at the corners). The rendering takes the frames as they are: give frames of equal
+        light intensity and exposure.
+    silhouette : bool
+        Frames still not measured are fitted to the outline of ``mask`` (:mod:`.silhouette_motion`) when the
+        object has one against a dark background (a smooth ball): reported with ``method="silhouette"``.
     band_cycles_px : (float, float)
         Band pass of the correlations (cycles per pixel): the form below, the noise above is left out.
 
@@ -286,8 +309,8 @@ def estimate_motion(frames, *, reference: int = 0, mask=None, light_dirs=None, t
     Raises
     ------
     AlignmentError
-        A frame moved beyond the limits (:data:`MAX_SHIFT_FRACTION`, :data:`MAX_ROTATION_DEG`) or fewer than
-        Frames too few tiles agree on are not refused but left in place (``measured=False``).
+        A frame moved beyond the limits (:data:`MAX_SHIFT_FRACTION`, :data:`MAX_ROTATION_DEG`). Frames that
+        neither enough tiles nor the outline measure are not refused but left in place (``measured=False``).
     """
     lin = np.asarray(frames, dtype=np.float32)
     if lin.ndim != 3 or not -len(lin) <= reference < len(lin):
@@ -306,8 +329,21 @@ def estimate_motion(frames, *, reference: int = 0, mask=None, light_dirs=None, t
         if k != reference:
             d = _coarse_shift(f[reference], f[k], band_cycles_px)
             Ms[k], fits[k] = _tile_pass(f[k], F_ref, _matrix(d[0], d[1], 0.0, centre), layout, iterations)
+    lost = [k for k, fit in enumerate(fits) if fit is not None and not _agreed(fit, usable)]
+    outline = {}
+    if silhouette and lost and valid is not None:  # 2. the object's outline, where the tiles found no texture
+        from .silhouette_motion import silhouette_motions
+
+        outline = silhouette_motions(lin, valid, [reference, *lost])
+        outline = {} if reference not in outline else outline
+        rows, cols = np.nonzero(valid)
+        outline_centre = np.array([cols.mean(), rows.mean(), 1.0])
+    if refine is None:  # frames the outline measures need no rendering (on the ball it measured nothing)
+        weak = [k not in outline and (not _agreed(fit, usable) or fit[3] > REFINE_RESIDUAL_PX)
+                for k, fit in enumerate(fits) if fit is not None]
+        refine = int(K >= MIN_REFINE_FRAMES and any(weak))
     if light_dirs is not None and K >= 4:
-        for _ in range(refine):  # 2. registration ↔ PS: each frame against its rendering from the others
+        for _ in range(refine):  # 3. registration ↔ PS: each frame against its rendering from the others
             for k, pred in list(_predictions(lin, Ms, light_dirs)):
                 if k != reference:
                     F_pred = _spectra(_tiles(_log(pred), corners, side))
@@ -318,14 +354,28 @@ def estimate_motion(frames, *, reference: int = 0, mask=None, light_dirs=None, t
             out.append(FrameMotion(k, 0.0, 0.0, 0.0, 1.0, 0.0, int(usable.sum())))
             continue
         peak, weights, inliers, rms = fit
+        n_in = int(inliers.sum())
+        quality = float(np.average(peak[inliers], weights=weights[inliers])) if n_in else 0.0
+        method = "tiles"
+        if k in outline and not _agreed(fit, usable):
+            # relative to the reference's own outline fit: a bias common to both outlines cancels
+            M, n_in, rms = outline[k][0] @ np.linalg.inv(outline[reference][0]), outline[k][1], outline[k][2]
+            method = "silhouette"
+            moved = np.hypot(*(M[:2] @ outline_centre - outline_centre[:2]))
+            if moved < MIN_OUTLINE_SHIFT_PX:  # within the outline's own error: no motion shown, left in place
+                out.append(FrameMotion(k, 0.0, 0.0, 0.0, quality, rms, n_in, measured=False, method=method))
+                continue
+        elif not _agreed(fit, usable):  # no texture, no outline: left in place, said in the report
+            out.append(FrameMotion(k, 0.0, 0.0, 0.0, quality, rms, n_in, measured=False))
+            continue
         theta = float(np.rad2deg(np.arctan2(M[0, 1], M[0, 0])))
         t_img = M[:2] @ np.array([*centre, 1.0]) - np.array(centre)
         motion = (float(t_img[0]), float(-t_img[1]), theta)
-        n_in = int(inliers.sum())
-        quality = float(np.average(peak[inliers], weights=weights[inliers])) if n_in else 0.0
-        if n_in < MIN_TILE_FRACTION * usable.sum():  # no texture to measure: left in place, said in the report
-            out.append(FrameMotion(k, 0.0, 0.0, 0.0, quality, rms, n_in, measured=False))
-        else:
-            _check(k, motion, limit_px)
-            out.append(FrameMotion(k, *motion, quality, rms, n_in))
+        _check(k, motion, limit_px)
+        out.append(FrameMotion(k, *motion, quality, rms, n_in, method=method))
     return tuple(out)
+
+
+def _agreed(fit, usable) -> bool:
+    """Whether enough tiles showed a clear peak and agreed on the fitted motion (:data:`MIN_TILE_FRACTION`)."""
+    return int(fit[2].sum()) >= MIN_TILE_FRACTION * usable.sum()

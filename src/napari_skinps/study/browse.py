@@ -40,7 +40,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from ..errors import SkinpsError
-from .cache import DONE_NAME, content_hash, read_done, settings_hash
+from .cache import DONE_NAME, FailureLedger, content_hash, read_done, settings_hash
 from .errors import StudyError
 
 __all__ = ["STATUSES", "RerunOutcome", "StudyRow", "StudyView", "open_study", "rerun_acquisition"]
@@ -342,6 +342,8 @@ def rerun_acquisition(study_dir, row, settings=None, *, manifest=None, progress=
     (job,), _ = acquisition_jobs(one, view.study_dir, settings, resume=False, overwrite=True)
     result = process_acquisition(job)
     failed = result["status"] != "done"
+    FailureLedger(view.study_dir).note("acquisition", row.manifest_row.folder.as_posix(), job.key,
+                                       result.get("reason", "failed") if failed else None)
     _record_failures(view.study_dir, "acquisition", row.key, result.get("reason") if failed else None)
     if failed:
         report(f"{row.label} failed", 1.0)
@@ -351,7 +353,8 @@ def rerun_acquisition(study_dir, row, settings=None, *, manifest=None, progress=
     ok = {r.manifest_row.key for r in view.rows if r.manifest_row is not None and r.status != "failed"
           and read_done(r.folder) is not None}
     sequential = lambda fn, items, label: ((item, fn(item)) for item in items)  # noqa: E731 (this thread)
-    _, failures, _ = run_pairs(None, view.study_dir, pair_list, ok, settings, resume=True, gather=sequential)
+    _, failures, _ = run_pairs(None, view.study_dir, pair_list, ok, settings, resume=True, gather=sequential,
+                               retry_failed=True)  # what the user re-runs is run, even if it failed before
     fail_by = {f["row"].key: f["reason"] for f in failures}
     outcome_pairs = []
     for _, follow in pair_list:

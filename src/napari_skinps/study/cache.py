@@ -8,6 +8,11 @@ content, not its path). ``--resume`` skips an acquisition whose ``done.json`` ho
 whose input or settings changed. ``done.json`` is written inside the acquisition's temporary folder, which is
 renamed into place only when everything in it is written: a folder with a ``done.json`` is complete.
 
+A failure is recorded with its key too, in ``STUDY_DIR/failed.json`` (:class:`FailureLedger`: per kind —
+acquisition, pair — and ``subject/zone/visit``, the key and the one-line reason), so that ``--resume`` with
+nothing changed skips it (listed again in ``failures.csv`` with its reason) instead of failing it again; a changed
+input or settings (another key), or ``--retry-failed``, runs it again, and a success removes its entry.
+
 Public objects
 --------------
 DONE_NAME        ``"done.json"``
@@ -16,6 +21,8 @@ settings_hash    sha256 (hex) of a StudySettings' results-relevant content
 acquisition_key  the key of one acquisition from its two hashes
 read_done        an acquisition folder's ``done.json`` (None when absent or unreadable)
 is_done          whether a folder was finished with a given key
+FailureLedger    the failures of a study folder with their keys (``failed.json``)
+FAILED_NAME      ``"failed.json"``
 """
 
 from __future__ import annotations
@@ -25,9 +32,12 @@ import json
 import os
 from pathlib import Path
 
-__all__ = ["DONE_NAME", "acquisition_key", "content_hash", "is_done", "read_done", "settings_hash"]
+__all__ = ["DONE_NAME", "FAILED_NAME", "FailureLedger", "acquisition_key", "content_hash", "is_done", "read_done",
+           "settings_hash"]
 
 DONE_NAME = "done.json"
+FAILED_NAME = "failed.json"
+_FAILED_SCHEMA = "napari-skinps/study-failures/1"
 _CHUNK = 1 << 20
 
 
@@ -79,3 +89,44 @@ def is_done(folder: str | os.PathLike, key: str) -> bool:
     """Whether ``folder`` holds a finished acquisition made with ``key``."""
     d = read_done(folder)
     return d is not None and d.get("key") == key
+
+
+class FailureLedger:
+    """The failures of a study folder with the keys they failed with (``failed.json``, module docstring).
+
+    Read once, written (atomically, :func:`napari_skinps.io.jsonio.write_json`) at each change; ``kind`` is
+    ``"acquisition"`` or ``"pair"``, ``where`` the row's ``subject/zone/visit``. Only the process that runs the
+    study writes it (the client, not the workers)."""
+
+    def __init__(self, out_dir: str | os.PathLike):
+        self.path = Path(out_dir) / FAILED_NAME
+        try:
+            d = json.loads(self.path.read_text(encoding="utf-8"))
+            entries = d.get("failures") if isinstance(d, dict) else None
+        except (OSError, ValueError):
+            entries = None
+        self.entries = entries if isinstance(entries, dict) else {}
+
+    def earlier(self, kind: str, where: str, key: str | None) -> str | None:
+        """The reason ``where`` failed with this very ``key`` (None: not failed, or failed with another key)."""
+        e = self.entries.get(kind, {}).get(where)
+        if isinstance(e, dict) and key and e.get("key") == key:
+            return e.get("reason") or "failed earlier"
+        return None
+
+    def note(self, kind: str, where: str, key: str | None, reason: str | None) -> None:
+        """Record a failure of ``where`` with ``key`` and its reason, or forget it (``reason`` None: it succeeded)."""
+        from ..io.jsonio import write_json
+
+        by_kind = self.entries.setdefault(kind, {})
+        new = None if reason is None else {"key": key, "reason": reason}
+        if by_kind.get(where) == new or (new is None and where not in by_kind):
+            return
+        if new is None:
+            del by_kind[where]
+        else:
+            by_kind[where] = new
+        try:
+            write_json(self.path, {"schema": _FAILED_SCHEMA, "failures": self.entries}, overwrite=True)
+        except OSError:
+            pass  # the failure is still reported; the next resume runs it again

@@ -12,7 +12,9 @@
    ±``max_rotation_deg`` (:class:`~napari_skinps.study.settings.ComparisonSettings`, 10°: a re-imaged zone is
    never turned further, and skin texture resembles itself at a half turn) (or the marker pairs of a
    ``markers.csv`` in the follow-up's folder, or ``markers=``: ``ref`` = baseline, ``our`` = follow-up, napari mm),
-   then point-to-plane ICP, rigid by default (rotation, shift, tilt and piston; the same device's pixel size).
+   then point-to-plane ICP, rigid by default (rotation, shift, tilt and piston; the same device's pixel size), on
+   the texture both visits share (``icp_highpass_mm``, 0.5 mm: the relief's form changes between visits and would
+   pull the fit laterally), tilt and piston then fitted on the full heights.
    A registration that does not converge, whose residual exceeds ``max_rms_ratio`` of the baseline's relief, or
    whose rotation reaches 90 % of the bound raises :class:`~napari_skinps.study.errors.StudyError` naming both
    sides and the reason.
@@ -249,7 +251,7 @@ def compare_pair(baseline, followup, *, measurement=None, channel: str | None = 
     bounds = ComparisonSettings() if comparison is None else comparison
     report(f"{f_name}: registration onto {b_name}", 0.1)
     options = {"max_rotation_deg": bounds.max_rotation_deg, "max_rms_ratio": bounds.max_rms_ratio,
-               **(registration_options or {})}
+               "icp_highpass_mm": bounds.icp_highpass_mm, **(registration_options or {})}
     reg = register(f.height, b.height, pixel_size_mm=f.pixel_size_mm, reference_pixel_size_mm=b.pixel_size_mm,
                    markers=mk, with_scale=with_scale, **options)
     if not reg.converged:
@@ -285,7 +287,8 @@ def compare_pair(baseline, followup, *, measurement=None, channel: str | None = 
                           pixel_size_mm=ps, rows=_rows(run_b.report, run_f.report, b_ch), channel=b_ch,
                           settings={"measurement": settings.to_dict(), "wrinkles": wrinkles,
                                     "with_scale": bool(with_scale), "max_rotation_deg": bound,
-                                    "max_rms_ratio": options["max_rms_ratio"]})
+                                    "max_rms_ratio": options["max_rms_ratio"],
+                                    "icp_highpass_mm": options["icp_highpass_mm"]})
 
 
 # --------------------------------------------------------------------------------------------- writing

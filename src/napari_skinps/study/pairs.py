@@ -7,7 +7,8 @@ acquisitions' keys (so of both inputs and the settings), of the comparison setti
 recorded in ``pairs/<subject>/<zone>/<visit>.done.json`` once the pair folder is in place, and ``--resume`` reads
 an unchanged pair back instead of registering again. A pair whose baseline or follow-up failed is not compared (the
 acquisition is in ``failures.csv``); a pair that fails (e.g. a registration that does not converge) fails alone,
-with its reason.
+with its reason, recorded with its key (:class:`~.cache.FailureLedger`): ``--resume`` reports it failed again
+without comparing it, unless its key changed or ``retry_failed``.
 
 Public objects
 --------------
@@ -23,7 +24,8 @@ import hashlib
 from dataclasses import dataclass
 from pathlib import Path
 
-from .cache import read_done
+from .cache import FailureLedger, read_done
+from .errors import one_line_reason
 from .settings import read_roi_template, rois_for_zone
 
 __all__ = ["PairJob", "compare_task", "read_pair", "run_pairs"]
@@ -58,7 +60,6 @@ def compare_task(job: PairJob) -> dict:
     "reason"}`` (never raises)."""
     from ..io.jsonio import write_json
     from .compare import compare_pair, write_pair
-    from .errors import one_line_reason
 
     try:
         pair = compare_pair(job.baseline, job.followup, measurement=job.measurement, rois=job.rois,
@@ -103,17 +104,21 @@ def _keys(base, follow) -> dict:
     return {**keys, "baseline_visit": base.visit}
 
 
-def run_pairs(client, out_dir: Path, pair_list, ok_keys: set, settings, *, resume: bool, gather):
-    """Compare every pair whose two acquisitions succeeded (module docstring).
+def run_pairs(client, out_dir: Path, pair_list, ok_keys: set, settings, *, resume: bool, gather,
+              retry_failed: bool = False):
+    """Compare every pair whose two acquisitions succeeded (module docstring); with ``resume``, not those whose
+    pair folder or failure holds the current key (unless ``retry_failed``: failed ones again).
 
     Returns
     -------
     (list of (keys, PairComparison), list of failure dicts, int)
-        The pairs in manifest order, the failed or not compared pairs (``row``, ``reason``), tasks executed.
+        The pairs in manifest order, the failed or not compared pairs (``row``, ``reason``; ``earlier``: a
+        previous run's failure with the same key, not compared again), tasks executed.
     """
     from .run import ACQUISITIONS, PAIRS
 
     template = read_roi_template(settings.roi_template) if settings.roi_template else None
+    ledger = FailureLedger(out_dir)
     done, failures, jobs = {}, [], []
     for base, follow in pair_list:
         if not {base.key, follow.key} <= ok_keys:
@@ -132,17 +137,26 @@ def run_pairs(client, out_dir: Path, pair_list, ok_keys: set, settings, *, resum
                 continue
             except (OSError, ValueError, KeyError):
                 pass  # unreadable: compared again
+        earlier = ledger.earlier("pair", follow.folder.as_posix(), key)
+        if resume and not retry_failed and earlier is not None:
+            failures.append({"row": follow, "reason": earlier, "earlier": True})
+            continue
         jobs.append(job)
     executed = 0
     for job, result in gather(compare_task, jobs, _label):
         executed += 1
+        where = job.followup_row.folder.as_posix()
         if isinstance(result, dict) and result.get("status") == "done":
             done[job.followup_row.key] = (_keys(job.baseline_row, job.followup_row), result["pair"])
+            ledger.note("pair", where, job.key, None)
         else:
-            reason = result.get("reason") if isinstance(result, dict) else f"{type(result).__name__}: {result}"
+            # a task the scheduler could not run (worker lost): its one line, absolute paths reduced (privacy)
+            reason = result.get("reason") if isinstance(result, dict) else one_line_reason(result)
             failures.append({"row": job.followup_row, "reason": reason})
+            ledger.note("pair", where, job.key, reason)
     ordered = [done[f.key] for _, f in pair_list if f.key in done]
-    return ordered, failures, executed
+    order = {f.key: i for i, (_, f) in enumerate(pair_list)}  # manifest order: a resume's tables state is the same
+    return ordered, sorted(failures, key=lambda f: order[f["row"].key]), executed
 
 
 def _read_key(path: Path) -> str | None:

@@ -38,7 +38,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from ..errors import OutputExistsError
-from .cache import DONE_NAME, acquisition_key, content_hash, is_done, read_done, settings_hash
+from .cache import DONE_NAME, FailureLedger, acquisition_key, content_hash, is_done, read_done, settings_hash
 from .errors import StudyError, one_line_reason
 from .manifest import Manifest, ManifestRow, read_manifest
 from .settings import CORRECTED, StudySettings, read_roi_template, read_settings, rois_for_zone
@@ -66,12 +66,14 @@ class AcquisitionJob:
 
 @dataclass(frozen=True)
 class AcquisitionOutcome:
-    """One acquisition of the run: ``status`` ``"done"`` (processed now), ``"skipped"`` (resumed) or ``"failed"``."""
+    """One acquisition of the run: ``status`` ``"done"`` (processed now), ``"skipped"`` (resumed) or ``"failed"``;
+    ``earlier``: a failure of a previous run with the same key, not run again (``retry_failed`` would)."""
 
     row: ManifestRow
     status: str
     reason: str = ""
     seconds: float = 0.0
+    earlier: bool = False
 
     @property
     def ok(self) -> bool:
@@ -91,6 +93,11 @@ class StudyResult:
 
     def count(self, status: str) -> int:
         return sum(o.status == status for o in self.outcomes)
+
+    @property
+    def failed_earlier(self) -> int:
+        """Acquisitions and pairs that failed in a previous run with the same key and were not run again."""
+        return sum(o.earlier for o in self.outcomes) + sum(bool(f.get("earlier")) for f in self.pair_failures)
 
     @property
     def failures(self) -> tuple:
@@ -132,21 +139,29 @@ def _measure_all(job: AcquisitionJob, acq, rec, corrected, tmp: Path) -> list[st
     return list(dict.fromkeys(names))
 
 
-def _pigmentation(rec, tmp: Path) -> bool:
-    """The optional pigmentation stage into ``tmp/pigmentation`` and its rows as ``measurement/pigmentation.csv``."""
+def _pigmentation(rec, tmp: Path) -> str | None:
+    """The optional pigmentation stage into ``tmp/pigmentation`` and its rows as ``measurement/pigmentation.csv``.
+
+    Only the statistics that compare across acquisitions join the study's tables
+    (``result.comparable_statistics``): uncalibrated maps are relative to each image (the layered method pins
+    its median), so their means would read "no change" whatever the truth. Returns ``result.reference``, or
+    None when the stage is not installed.
+    """
     import importlib.util
 
     if importlib.util.find_spec("napari_skinps.pigmentation") is None:
-        return False
+        return None
     from .. import pigmentation
     from .tables import write_rows_csv
 
     result = pigmentation.run_pigmentation(rec, pigmentation.PigmentationSettings(), rois=None)
     pigmentation.write_pigmentation(result, tmp / "pigmentation")
+    comparable = result.comparable_statistics
     rows = [{"roi": s["roi"], "group": "pigmentation", "parameter": f"{s['chromophore']}_{s['statistic']}",
-             "value": s["value"], "unit": s["unit"]} for s in result.statistics]
+             "value": s["value"], "unit": s["unit"]} for s in result.statistics
+            if s["statistic"] in comparable.get(s["chromophore"], ())]
     write_rows_csv(tmp / "measurement" / "pigmentation.csv", rows, ("roi", "group", "parameter", "value", "unit"))
-    return True
+    return result.reference
 
 
 def _chain(job: AcquisitionJob, tmp: Path) -> dict:
@@ -172,11 +187,12 @@ def _chain(job: AcquisitionJob, tmp: Path) -> dict:
         corrected = corr.result.height_mm
         chosen = corr.record.get("auto", {}).get("chosen", s.correction.method)
     measured = _measure_all(job, acq, rec, corrected, tmp)
-    pigmented = s.pigmentation and _pigmentation(rec, tmp)
+    pigmented = _pigmentation(rec, tmp) if s.pigmentation else None
     return {"schema": _DONE_SCHEMA, "key": job.key, "input_sha256": job.input_hash,
             "settings_sha256": job.settings_hash, **{k: v for k, v in job.row.keys().items()
                                                      if k in ("subject_id", "zone", "visit", "group")},
-            "acquisition": path.name, "correction": chosen, "heights": measured, "pigmentation": bool(pigmented),
+            "acquisition": path.name, "correction": chosen, "heights": measured, "pigmentation": pigmented is not None,
+            "pigmentation_reference": pigmented,
             "pixel_size_mm": rec.pixel_size_mm, "software": software_versions(),
             "created": time.strftime("%Y-%m-%dT%H:%M:%S%z")}
 
@@ -267,12 +283,15 @@ def _remove_stale_parts(out_dir: Path) -> None:
 
 
 def acquisition_jobs(manifest: Manifest, out_dir: Path, settings: StudySettings, *, resume: bool,
-                     overwrite: bool) -> tuple[list, list]:
+                     overwrite: bool, retry_failed: bool = False) -> tuple[list, list]:
     """``(tasks to run, outcomes of the skipped)``: each manifest row's :class:`AcquisitionJob` (target folder,
     key = input hash + settings hash, ROIs) for :func:`process_acquisition`, unless ``resume`` (and not
-    ``overwrite``) and its ``done.json`` holds that key. A one-row manifest re-runs one acquisition (the dock)."""
+    ``overwrite``) and its ``done.json`` holds that key, or (and not ``retry_failed``) it failed with that key
+    before (:class:`~.cache.FailureLedger`; outcome ``failed``, ``earlier``). A one-row manifest re-runs one
+    acquisition (the dock)."""
     template = read_roi_template(settings.roi_template) if settings.roi_template else None
     digest = settings_hash(settings)
+    ledger = FailureLedger(out_dir)
     jobs, skipped = [], []
     for row in manifest.rows:
         target = out_dir / ACQUISITIONS / row.folder
@@ -280,6 +299,10 @@ def acquisition_jobs(manifest: Manifest, out_dir: Path, settings: StudySettings,
         key = acquisition_key(input_hash, digest)
         if resume and not overwrite and is_done(target, key):
             skipped.append(AcquisitionOutcome(row, "skipped", seconds=(read_done(target) or {}).get("seconds", 0)))
+            continue
+        earlier = ledger.earlier("acquisition", row.folder.as_posix(), key)
+        if resume and not overwrite and not retry_failed and earlier is not None:
+            skipped.append(AcquisitionOutcome(row, "failed", earlier, earlier=True))
             continue
         jobs.append(AcquisitionJob(row=row, target=target, settings=settings, rois=rois_for_zone(template, row.zone),
                                    key=key, input_hash=input_hash, settings_hash=digest,
@@ -316,7 +339,8 @@ def _label(job: AcquisitionJob, result) -> str:
 
 
 def run_study(manifest, out_dir, settings=None, *, workers: int | None = None, scheduler: str | None = None,
-              resume: bool = False, overwrite: bool = False, progress=None, processes: bool = True) -> StudyResult:
+              resume: bool = False, overwrite: bool = False, progress=None, processes: bool = True,
+              retry_failed: bool = False) -> StudyResult:
     """Run a study (module docstring) into ``out_dir``.
 
     Parameters
@@ -332,13 +356,16 @@ def run_study(manifest, out_dir, settings=None, *, workers: int | None = None, s
     scheduler : str, optional
         Address of a running dask scheduler to use instead of a local cluster.
     resume : bool
-        Skip acquisitions whose ``done.json`` holds the current key; redo the changed ones.
+        Skip acquisitions whose ``done.json`` holds the current key, and acquisitions and pairs that failed with
+        the current key (still reported as failed, with their reason); redo the changed ones.
     overwrite : bool
         Redo every acquisition of a previous study (each replaced only when its new outputs are complete).
     progress : callable(message, fraction), optional
         Called as each acquisition and pair finishes.
     processes : bool
         Local workers as processes (default) or threads of this process (quicker to start, shares the GIL).
+    retry_failed : bool
+        With ``resume``: run the acquisitions and pairs that failed earlier again too.
 
     Returns
     -------
@@ -359,7 +386,9 @@ def run_study(manifest, out_dir, settings=None, *, workers: int | None = None, s
         raise StudyError(f"workers must be a positive integer, got {workers!r}")
     out_dir = Path(out_dir).resolve()
     _check_study_dir(out_dir, resume=resume, overwrite=overwrite)
-    jobs, outcomes = acquisition_jobs(manifest, out_dir, settings, resume=resume, overwrite=overwrite)
+    jobs, outcomes = acquisition_jobs(manifest, out_dir, settings, resume=resume, overwrite=overwrite,
+                                      retry_failed=retry_failed)
+    ledger = FailureLedger(out_dir)
     recorded = (read_study_json(out_dir) or {}).get("tables_state")  # before "running" replaces it
     _remove_stale_parts(out_dir)
     (out_dir / ACQUISITIONS).mkdir(parents=True, exist_ok=True)
@@ -371,17 +400,21 @@ def run_study(manifest, out_dir, settings=None, *, workers: int | None = None, s
                      memory_limit=settings.memory_limit) as client:
         if progress is not None:
             for o in outcomes:
-                progress(f"{o.row.folder.as_posix()} skipped (done, unchanged)", 0.0)
+                why = f"failed earlier: {o.reason}" if o.earlier else "done, unchanged"
+                progress(f"{o.row.folder.as_posix()} skipped ({why})", 0.0)
         for job, result in _gather(client, process_acquisition, jobs, _label, progress, len(outcomes), total):
             executed += 1
             if isinstance(result, BaseException):
                 result = {"status": "failed", "reason": one_line_reason(result)}
             outcomes.append(AcquisitionOutcome(job.row, result["status"], result.get("reason", ""),
                                                result.get("seconds", 0.0)))
+            ledger.note("acquisition", job.row.folder.as_posix(), job.key,
+                        None if result["status"] == "done" else result.get("reason", "failed"))
         ok = {o.row.key for o in outcomes if o.ok}
         pairs, pair_failures, n = run_pairs(client, out_dir, pair_list, ok, settings, resume=resume and not overwrite,
                                             gather=lambda fn, items, label: _gather(client, fn, items, label,
-                                                                                    progress, len(outcomes), total))
+                                                                                    progress, len(outcomes), total),
+                                            retry_failed=retry_failed)
         executed += n
     order = {r.key: i for i, r in enumerate(manifest.rows)}
     outcomes = tuple(sorted(outcomes, key=lambda o: order[o.row.key]))

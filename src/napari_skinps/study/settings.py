@@ -74,10 +74,16 @@ class ComparisonSettings:
         A fit whose residual RMS exceeds this fraction of the baseline's plane-removed relief RMS is refused
         (:func:`~napari_skinps.validation.registration.register`); the residual of a true match is the relief's
         change, so 0.5 admits changes of the relief up to about 45 %.
+    icp_highpass_mm : float or None
+        The ICP aligns the visits' texture (both minus their Gaussian mean of σ this, mm, over the surface they
+        share; tilt and piston fitted on the full heights after: ``register(icp_highpass_mm=...)``), so a change of
+        the relief's form cannot move the fit laterally (default 0.5 mm; on the full heights, a follow-up 20 %
+        shallower was fitted 12 % stretched, or not at all). ``None``: the ICP on the full heights.
     """
 
     max_rotation_deg: float | None = 10.0
     max_rms_ratio: float = 0.5
+    icp_highpass_mm: float | None = 0.5
 
     def __post_init__(self):
         m = self.max_rotation_deg
@@ -86,6 +92,9 @@ class ComparisonSettings:
         r = self.max_rms_ratio
         if isinstance(r, bool) or not isinstance(r, (int, float)) or not r > 0:
             raise StudyError(f"max_rms_ratio must be a positive number, got {r!r}")
+        h = self.icp_highpass_mm
+        if h is not None and (isinstance(h, bool) or not isinstance(h, (int, float)) or not h > 0):
+            raise StudyError(f"icp_highpass_mm must be a positive number of mm or null, got {h!r}")
 
 
 @dataclass(frozen=True)

@@ -93,7 +93,7 @@ def _sample(canvas_spline, size: int, margin: int, rotation_deg: float, shift_px
 def make_synthetic_study(out_dir, *, n_subjects: int = 3, n_visits: int = 2, change: float = -0.2,
                          max_shift_px: float = 4, max_rotation_deg: float = 2, size: int = 128, seed: int = 0,
                          pixel_size_mm: float = 0.1, zones=("forehead",), surface=None, polarised: bool = True,
-                         overwrite: bool = False) -> Path:
+                         subjects=None, overwrite: bool = False) -> Path:
     """Render a before/after study with known repositioning and relief change (module docstring).
 
     Parameters
@@ -121,6 +121,9 @@ def make_synthetic_study(out_dir, *, n_subjects: int = 3, n_visits: int = 2, cha
         Surface parameters; default two wrinkles 0.1–0.25 mm deep on the standard microrelief.
     polarised : bool
         Render the parallel + crossed polarised capture (default) or the unpolarised one (module docstring).
+    subjects : collection of str, optional
+        Write only these subjects (e.g. ``{"S039"}``) of the ``n_subjects``-subject study, exactly as the whole
+        study renders them (same surfaces, placements and noise): one subject of a large study, cheaply.
     overwrite : bool
         Replace a previous synthetic study in ``out_dir``.
 
@@ -142,6 +145,11 @@ def make_synthetic_study(out_dir, *, n_subjects: int = 3, n_visits: int = 2, cha
     from .skin_surface import SkinSurfaceParams, skin_height_field
 
     _check(n_subjects, n_visits, change, max_shift_px, max_rotation_deg, size, pixel_size_mm)
+    names = [f"S{i + 1:03d}" for i in range(int(n_subjects))]
+    keep = set(names) if subjects is None else {subjects} if isinstance(subjects, str) else set(subjects)
+    if not keep or not keep <= set(names):
+        raise SyntheticError(f"subjects must name some of {names[0]}..{names[-1]}, got "
+                             f"{sorted(keep - set(names)) or 'none'}")
     size, ps = int(size), float(pixel_size_mm)
     params = surface if surface is not None else dataclasses.replace(SkinSurfaceParams(), **_SURFACE)
     rng = np.random.default_rng(np.random.SeedSequence([int(seed), 0x57D1]))
@@ -158,13 +166,14 @@ def make_synthetic_study(out_dir, *, n_subjects: int = 3, n_visits: int = 2, cha
 
     with output_folder(out_dir, overwrite=overwrite, not_ours=not_ours, what="synthetic study") as tmp:
         for i in range(int(n_subjects)):
-            subject = f"S{i + 1:03d}"
+            subject = names[i]
             group, treated = GROUPS[i % len(GROUPS)]
             for z, zone in enumerate(zones):
                 surf_seed = int(seed) * 1000 + 10 * i + z
-                canvas = skin_height_field((side * OVERSAMPLE, side * OVERSAMPLE), pixel_size_mm=ps / OVERSAMPLE,
-                                           seed=surf_seed, params=params).height_mm
-                spline = ndimage.spline_filter(canvas.astype(np.float64), order=3)
+                if subject in keep:
+                    canvas = skin_height_field((side * OVERSAMPLE, side * OVERSAMPLE), pixel_size_mm=ps / OVERSAMPLE,
+                                               seed=surf_seed, params=params).height_mm
+                    spline = ndimage.spline_filter(canvas.astype(np.float64), order=3)
                 for v in range(int(n_visits)):
                     visit = f"V{v}"
                     if v == 0:
@@ -175,6 +184,8 @@ def make_synthetic_study(out_dir, *, n_subjects: int = 3, n_visits: int = 2, cha
                         shift = (float(length * np.cos(ang)), float(length * np.sin(ang)))
                         rot = float(rng.uniform(-max_rotation_deg, max_rotation_deg))
                         scale = 1.0 + change if treated else 1.0
+                    if subject not in keep:  # its placement drawn all the same: the others' stay the whole study's
+                        continue
                     height = np.float32(scale) * _sample(spline, size, margin, rot, shift)
                     md = AcquisitionMetadata(subject_id=subject, body_site=f"{zone} (synthetic)",
                                              notes=f"synthetic study visit {visit}",

@@ -14,6 +14,7 @@ Modules
     reference_io         Files of the reference validation: reference heights, marker files, study manifests, output folders.
     registration         Register our height map to a reference device's height map (thesis §4.7.1: markers, ...
     registration_coarse  Coarse registration and point-cloud helpers for :mod:`napari_skinps.validation.registration` ...
+    registration_texture The ICP on the texture (form removed over the common surface), tilt and piston fitted after.
     wrinkle_depth        Wrinkle depth against a known wrinkle mask: the measure the interreflection corrections are judged by.
     workflow             The reference-validation stage end to end, Qt-free: what ``skinps validate`` and the
                          Validation dock both run (settings, the reference scale rule, one folder, a study).

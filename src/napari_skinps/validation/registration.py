@@ -15,7 +15,9 @@ points onto our surface, in two steps:
 2. **ICP** (:data:`ICP_METHODS`) on the 3D point clouds (``scipy.spatial.cKDTree``): ``"point_to_plane"``
    (Chen & Medioni [2]_, linearised as in Low [4]_; default, it slides along a nearly flat skin surface) or
    ``"point_to_point"`` (Besl & McKay [1]_, closed-form similarity by Umeyama's method via skimage), rigid 6-DoF
-   or with a uniform scale. It reports iterations, final RMS and a ``converged`` flag.
+   or with a uniform scale. It reports iterations, final RMS and a ``converged`` flag. With ``icp_highpass_mm``
+   it matches the texture of the surface both maps share (form removed) and fits tilt and piston on the full
+   heights afterwards: for maps whose form changed (a re-imaged zone whose relief is shallower).
 
 Frame: planar coordinates of a map with pixel size ``px`` are ``x = col·px``, ``y = −row·px`` (mm; x right,
 y up, the project's camera frame), ``z`` the height (mm); markers are given as napari world coordinates
@@ -47,7 +49,9 @@ from dataclasses import asdict, dataclass
 import numpy as np
 
 from . import registration_coarse as _coarse
+from . import registration_texture as _texture
 from .registration_coarse import COARSE_METHODS, RegistrationError, check_height_map, planar_points
+from .registration_coarse import affine as _affine
 
 __all__ = ["COARSE_METHODS", "ICP_METHODS", "Registration", "RegistrationError", "register"]
 
@@ -65,7 +69,8 @@ class Registration:
     converged : bool
         The ICP met its convergence criteria within ``max_iterations`` with enough overlap.
     rms_mm : float
-        Final ICP residual RMS (point-to-plane or point-to-point distance of the inlier pairs), mm.
+        Final ICP residual RMS (point-to-plane or point-to-point distance of the inlier pairs), mm; on the full
+        heights also when the ICP matched their texture (``icp_highpass_mm``).
     iterations : int
         ICP iterations run.
     overlap : float
@@ -200,12 +205,6 @@ class Registration:
         return d
 
 
-def _affine(M, p):
-    """``p @ M[:3, :3].T + M[:3, 3]`` column by column (a (N, 3) @ (3, 3) matmul is slow in numpy)."""
-    return np.stack([M[i, 0] * p[:, 0] + M[i, 1] * p[:, 1] + M[i, 2] * p[:, 2] + M[i, 3] for i in range(3)],
-                    axis=1)
-
-
 # ------------------------------------------------------------------------------------------------- ICP
 def _solve_point_to_plane(p, q, n, with_scale: bool) -> np.ndarray:
     """Linearised point-to-plane step about the centroid (Low 2004, eq. 7), plus a column ``x·n_x + y·n_y`` for
@@ -243,6 +242,32 @@ def _solve_point_to_point(p, q, n, with_scale: bool) -> np.ndarray:
 ICP_METHODS = {"point_to_plane": _solve_point_to_plane, "point_to_point": _solve_point_to_point}
 
 
+def _pairs(tree, p, tgt, max_lateral_mm: float):
+    """Nearest target of each point and which pairs count: ``(idx, ok)``."""
+    dist, idx = tree.query(p, workers=-1)
+    ok = np.hypot(*(p[:, :2] - tgt[idx, :2]).T) < max_lateral_mm  # beyond our surface's border otherwise
+    if ok.any():  # trim outlier pairs (occlusions, artefacts): 3 × the median distance
+        ok &= dist <= 3.0 * np.median(dist[ok]) + 1e-12
+    return idx, ok
+
+
+def _rms(p, q, n, method: str) -> float:
+    res = np.einsum("ij,ij->i", p - q, n) if method == "point_to_plane" else np.linalg.norm(p - q, axis=1)
+    return float(np.sqrt(np.mean(res * res)))
+
+
+def _residual(T, src, height, ps: float, method: str) -> tuple[float, float]:
+    """``(rms, overlap)`` of the ICP's pairing and residual for ``src`` placed by ``T`` on our ``height``."""
+    from scipy.spatial import cKDTree
+
+    p = _affine(T, src)
+    tgt, tgt_n = _coarse.target_cloud(height, ps, p, margin_mm=5 * ps)
+    if tgt.shape[0] < 10:
+        return np.nan, 0.0
+    idx, ok = _pairs(cKDTree(tgt), p, tgt, 2.0 * ps)
+    return (_rms(p[ok], tgt[idx[ok]], tgt_n[idx[ok]], method) if ok.sum() >= 10 else np.nan), float(ok.mean())
+
+
 def _icp(src, tgt, tgt_n, T0, *, method, with_scale, max_iterations, tol_mm, max_lateral_mm, min_overlap):
     """Iterate pair → trim → solve; returns ``(T, converged, rms, iterations, overlap, message)``."""
     from scipy.spatial import cKDTree
@@ -255,11 +280,7 @@ def _icp(src, tgt, tgt_n, T0, *, method, with_scale, max_iterations, tol_mm, max
     history = [T]
     for it in range(1, max_iterations + 1):
         p = _affine(T, src)
-        dist, idx = tree.query(p, workers=-1)
-        lateral = np.hypot(*(p[:, :2] - tgt[idx, :2]).T)
-        ok = lateral < max_lateral_mm  # beyond our surface's border otherwise
-        if ok.any():  # trim outlier pairs (occlusions, artefacts): 3 × the median distance
-            ok &= dist <= 3.0 * np.median(dist[ok]) + 1e-12
+        idx, ok = _pairs(tree, p, tgt, max_lateral_mm)
         overlap = float(ok.mean())
         if overlap < min_overlap or ok.sum() < 10:
             return T, False, rms, it, overlap, (f"only {overlap:.0%} of the reference overlaps our map after "
@@ -269,8 +290,7 @@ def _icp(src, tgt, tgt_n, T0, *, method, with_scale, max_iterations, tol_mm, max
         dT = solve(pp, qq, nn, with_scale)
         T = dT @ T
         history.append(T)
-        res = np.einsum("ij,ij->i", pp - qq, nn) if method == "point_to_plane" else np.linalg.norm(pp - qq, axis=1)
-        rms = float(np.sqrt(np.mean(res * res)))
+        rms = _rms(pp, qq, nn, method)
         # largest displacement of the reference's bounding box by the last update, or by the last two (nearest
         # neighbours on a grid can switch back and forth: a 2-cycle whose two states are both the answer)
         moved = [np.abs(_affine(T, corners) - _affine(prev, corners)).max() for prev in history[-3:-1]]
@@ -285,7 +305,7 @@ def register(height, reference, *, pixel_size_mm: float, reference_pixel_size_mm
              max_iterations: int = 100, tol_mm: float | None = None, max_points: int = 20000,
              min_overlap: float = 0.5, min_ncc: float = 0.25, angle_step_deg: float = 3.0,
              max_rms_ratio: float = 0.6, max_scale_change: float = 0.1,
-             max_rotation_deg: float | None = None) -> Registration:
+             max_rotation_deg: float | None = None, icp_highpass_mm: float | None = None) -> Registration:
     """Register a reference height map (other device, smaller field) onto our height map.
 
     Parameters
@@ -326,6 +346,15 @@ def register(height, reference, *, pixel_size_mm: float, reference_pixel_size_mm
     max_rotation_deg : float, optional
         The coarse search tries only rotations within ±this, degrees (:func:`~.registration_coarse.coarse_register`);
         default every angle.
+    icp_highpass_mm : float or None
+        The ICP matches the texture: both maps minus their Gaussian mean of σ this (mm; at most the reference's
+        shorter side / 10) over their common surface (:func:`~.registration_texture.common_highpass`); the tilt
+        and piston are then fitted on the full heights, the lateral transform kept
+        (:func:`~.registration_texture.fit_vertical`). On the full heights a change of the form between the maps
+        (a relief 20 % shallower whose 0.35 mm form dominates its 27 µm texture) is fitted by sliding or
+        stretching laterally: a lateral scale 1.118 = 1/√0.8, or an ICP that never settles. Default ``None``: the
+        ICP on the full heights, better when one map's fine texture is blurred (a red-channel PS map against a
+        reference: 0.1-0.3° off on the full heights, 0.25-0.65° on the texture); the study comparison uses 0.5.
 
     Returns
     -------
@@ -352,9 +381,16 @@ def register(height, reference, *, pixel_size_mm: float, reference_pixel_size_mm
     if int(max_iterations) < 1:
         raise RegistrationError(f"max_iterations must be ≥ 1, got {max_iterations}")
     tol = ps / 100.0 if tol_mm is None else float(tol_mm)
+    h_mm = icp_highpass_mm
+    if h_mm is not None and (isinstance(h_mm, bool) or not isinstance(h_mm, (int, float)) or not h_mm > 0):
+        raise RegistrationError(f"icp_highpass_mm must be > 0 mm or None, got {icp_highpass_mm!r}")
     M2, score = _coarse.coarse_register(h, ref, pixel_size_mm=ps, reference_pixel_size_mm=rps, method=coarse,
                                         markers=markers, angle_step_deg=angle_step_deg,
                                         max_rotation_deg=max_rotation_deg)
+    full_h, full_ref = h, ref
+    sigma = None if icp_highpass_mm is None else min(float(icp_highpass_mm), min(ref.shape) * rps / 10)
+    if sigma is not None:
+        h, ref = _texture.common_highpass(h, ref, M2, ps, rps, sigma)
     src = planar_points(ref, rps, valid_only=True, max_points=max_points)
     # the coarse 2D similarity + the piston as the ICP's start
     T0 = np.eye(4)
@@ -371,6 +407,13 @@ def register(height, reference, *, pixel_size_mm: float, reference_pixel_size_mm
     T, ok, rms, it, overlap, msg = _icp(src, tgt, tgt_n, T0, method=icp, with_scale=with_scale,
                                         max_iterations=int(max_iterations), tol_mm=tol, max_lateral_mm=2.0 * ps,
                                         min_overlap=min_overlap)
+    if icp_highpass_mm is not None and ok:  # tilt and piston from the full heights; their residual and relief
+        src = planar_points(full_ref, rps, valid_only=True, max_points=max_points)
+        T = _texture.fit_vertical(T, src, full_h, ps)
+        rms, overlap = _residual(T, src, full_h, ps, icp)
+        if not (np.isfinite(rms) and overlap >= min_overlap):  # the vertical fit moved it off our map
+            ok, msg = False, (f"only {overlap:.0%} of the reference overlaps our map after the tilt and piston "
+                              f"fit on the full heights (min_overlap {min_overlap:.0%}); place markers")
     A = np.column_stack([np.ones(len(src)), src[:, :2]])
     z = src[:, 2] - A @ np.linalg.lstsq(A, src[:, 2], rcond=None)[0]
     relief = float(np.sqrt(np.mean(z * z)))  # the reference's own plane-removed RMS: the scale of a "bad fit"

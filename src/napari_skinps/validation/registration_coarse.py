@@ -5,9 +5,11 @@ Public objects
 coarse_register     2D similarity (reference mm → our mm) by log-polar phase correlation, NCC sweep or markers.
 AUTO_SWEEP_BELOW    NCC below which ``method="auto"`` adds the sweep to the log-polar candidates.
 COARSE_METHODS      the registry of coarse methods.
+affine              (N, 3) points through a 4×4 transform.
 planar_points       (N, 3) points ``(x, y, z)`` mm of a height map (x = col·px, y = −row·px).
 target_cloud        our points and normals around where the reference lands.
 check_height_map, check_pixel_size, fill_nan   input validation / NaN filling shared with the callers.
+highpass            a height minus its NaN-aware Gaussian mean (the coarse grids; the ICP's texture).
 RegistrationError   invalid input to a registration (a ``ValueError``).
 """
 
@@ -17,8 +19,8 @@ import numpy as np
 
 from .errors import RegistrationError
 
-__all__ = ["AUTO_SWEEP_BELOW", "COARSE_METHODS", "RegistrationError", "check_height_map", "check_pixel_size", "coarse_register",
-           "fill_nan", "planar_points", "target_cloud"]
+__all__ = ["AUTO_SWEEP_BELOW", "COARSE_METHODS", "RegistrationError", "check_height_map", "check_pixel_size",
+           "coarse_register", "affine", "fill_nan", "highpass", "planar_points", "target_cloud"]
 
 #: Longest side of our map on the common coarse grid, pixels (bounds the cost of the FFTs).
 COARSE_MAX_SIDE = 640
@@ -57,6 +59,12 @@ def fill_nan(height) -> np.ndarray:
         return h.copy()
     idx = ndimage.distance_transform_edt(bad, return_distances=False, return_indices=True)
     return h[tuple(idx)]
+
+
+def affine(M, p):
+    """``p @ M[:3, :3].T + M[:3, 3]`` column by column (a (N, 3) @ (3, 3) matmul is slow in numpy)."""
+    return np.stack([M[i, 0] * p[:, 0] + M[i, 1] * p[:, 1] + M[i, 2] * p[:, 2] + M[i, 3] for i in range(3)],
+                    axis=1)
 
 
 def planar_points(height, pixel_size_mm: float, *, valid_only: bool = True, max_points: int | None = None):
@@ -108,12 +116,19 @@ def _to_grid(h, ps: float, g: float, highpass_mm: float):
     rr, cc = np.meshgrid(np.arange(shape[0]) * g / ps, np.arange(shape[1]) * g / ps, indexing="ij")
     out = ndimage.map_coordinates(f, [rr, cc], order=1, mode="nearest")
     v = ndimage.map_coordinates(valid.astype(np.float32), [rr, cc], order=1) > 0.99
-    s = highpass_mm / g
-    num = ndimage.gaussian_filter(np.where(v, out, 0.0), s)
-    den = ndimage.gaussian_filter(v.astype(np.float64), s)
+    return highpass(out, v, highpass_mm / g, fill=0.0), v
+
+
+def highpass(height, valid, sigma_px: float, *, fill: float = np.nan) -> np.ndarray:
+    """``height`` minus its NaN-aware Gaussian mean (σ ``sigma_px``; normalised convolution, only ``valid``
+    pixels count), ``fill`` outside ``valid``: the texture without the form, tilt and piston."""
+    from scipy import ndimage
+
+    h = np.asarray(height, dtype=np.float64)
+    num = ndimage.gaussian_filter(np.where(valid, h, 0.0), sigma_px)
+    den = ndimage.gaussian_filter(np.asarray(valid, dtype=np.float64), sigma_px)
     with np.errstate(invalid="ignore", divide="ignore"):
-        hp = np.where(v, out - num / den, 0.0)
-    return hp, v
+        return np.where(valid, h - num / den, fill)
 
 
 def _rotation(theta_deg: float) -> np.ndarray:

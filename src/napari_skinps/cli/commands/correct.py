@@ -42,8 +42,8 @@ def add_parser(subparsers):
                    help="auto (default: the method the channels' disagreement supports, or the least biased "
                    "channel; correction.json says which and why), segmentation (thesis §4.6.3), gradient_spread "
                    "(§4.7.3), albedo_extrapolation (interreflection: scaled normals extrapolated to zero albedo), "
-                   "diffusion_deconvolution (subsurface: the least blurred channel deconvolved by a transfer "
-                   "estimated from the three)")
+                   "diffusion_deconvolution (subsurface: the three channels deconvolved jointly by a blur "
+                   "family tied to their albedos)")
     p.add_argument("--integrator", default=CorrectionSettings.integrator, choices=INTEGRATOR_CHOICES,
                    help="auto (lsq on a partial mask, else dct) or an integrator of the registry")
     p.add_argument("--labels", metavar="IMAGE", help="wrinkle labels/mask image (non-zero = wrinkle) for the "

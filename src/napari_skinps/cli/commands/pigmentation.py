@@ -8,7 +8,9 @@ the calibration's ColorChecker matrix is applied to the albedo when the calibrat
     OUT/melanin.tif  OUT/haemoglobin.tif  OUT/residual.tif   float32, NaN outside the mask, pixel size in the tags
     OUT/pigmentation.json                                    vectors used, per-ROI statistics, settings
 
-Maps are in relative units (optical density along the chromophore's direction, docs/pigmentation.md). ROIs are
+Maps are the layered model's volume fractions (default) or optical density along the chromophore's direction
+(``--method ica/fixed``), relative unless the albedo is colour-calibrated (``reference`` in pigmentation.json says
+which, ``comparable_statistics`` what compares across acquisitions; docs/pigmentation.md "Units"). ROIs are
 those of every command (:func:`napari_skinps.roi.parse_roi_spec`): ``NAME=rect:r0,c0,r1,c1`` in mm, row first,
 or a JSON file of rectangles and polygons. The statistics table is printed.
 
@@ -23,7 +25,7 @@ from pathlib import Path
 
 
 def add_parser(subparsers) -> None:
-    # light imports only: the registry's names; scikit-learn and tifffile are imported by run()
+    # light imports only: the registry's names; scipy, OpenCV and tifffile are imported by run()
     from ...pigmentation.vectors import VECTOR_METHODS
     from ...pigmentation.workflow import PigmentationSettings
     from ..app import quiet_parent
@@ -35,7 +37,8 @@ def add_parser(subparsers) -> None:
     p.add_argument("path", type=Path, metavar="REC_DIR", help="reconstruction output folder (red, green, blue)")
     p.add_argument("-o", "--output", type=Path, required=True, help="output folder (new or empty)")
     p.add_argument("--method", choices=sorted(VECTOR_METHODS), default=d.method,
-                   help=f"chromophore directions: estimated by ICA (Tsumura et al.) or the published spectra "
+                   help=f"layered: a two-layer Kubelka-Munk skin model inverted per pixel; ica / fixed: linear "
+                        f"unmixing with directions estimated by ICA (Tsumura et al.) or the published spectra "
                         f"(default {d.method})")
     p.add_argument("--roi", action="append", default=None, metavar="SPEC",
                    help="ROI: '[NAME=]rect:r0,c0,r1,c1' (mm, row/col of two corners) or a JSON file (repeatable; "
@@ -47,8 +50,9 @@ def add_parser(subparsers) -> None:
                         f"mask; 0: none (default {d.smoothing_px:g})")
     p.add_argument("--no-interreflection-correction", dest="interreflection_correction", action="store_false",
                    default=d.interreflection_correction,
-                   help="keep the colour shift interreflection in wrinkles leaves in the albedo (corrected by "
-                        "default)")
+                   help="layered: invert each pixel to the nearest point of the model's surface instead of leaving "
+                        "out the density's shift along the albedo that interreflection in wrinkles causes; ica / "
+                        "fixed: keep that colour shift in the maps (both corrected by default)")
     p.add_argument("--calibration", type=Path, default=None, metavar="CAL.json",
                    help="calibration whose ColorChecker matrix corrects the albedo (default: the reconstruction's)")
     p.add_argument("--keep-rejected", action="store_true",
@@ -75,6 +79,8 @@ def run(args) -> int:
     for note in result.notes:
         print(f"skinps: warning: {note}", file=sys.stderr)
     write_pigmentation(result, out, overwrite=args.overwrite, inputs=[args.path])
+    say(f"reference: {result.reference}; comparable across acquisitions: "
+        + "; ".join(f"{c} {', '.join(v)}" for c, v in result.comparable_statistics.items()))
     for line in statistics_table(result):
         print(line)
     print(f"wrote {out}")

@@ -1,11 +1,12 @@
 """``skinps study run | compare | check``: a whole study from a manifest, on dask (docs/studies.md).
 
 ``skinps study run MANIFEST.csv -o STUDY_DIR [--settings FILE] [--workers N | --scheduler ADDRESS] [--resume]
-[--overwrite] [-q]`` runs every acquisition's chain (:func:`napari_skinps.study.run.run_study`), one progress line
-per acquisition and pair, then prints done / skipped / failed; exit 1 when any failed (``failures.csv`` names
-them). ``skinps study compare BASELINE FOLLOWUP -o DIR`` compares one pair (:func:`napari_skinps.study.compare.
-compare_pair`, :func:`~napari_skinps.study.compare.write_pair`). ``skinps study check MANIFEST.csv`` validates a
-manifest and lists every problem (exit 1 when there is one).
+[--retry-failed] [--overwrite] [-q]`` runs every acquisition's chain (:func:`napari_skinps.study.run.run_study`),
+one progress line per acquisition and pair, then prints done / skipped / failed; exit 1 when any failed
+(``failures.csv`` names them). ``--resume`` does not run again what failed with unchanged input and settings
+(it says how many; ``--retry-failed`` does). ``skinps study compare BASELINE FOLLOWUP -o DIR`` compares one pair
+(:func:`napari_skinps.study.compare.compare_pair`, :func:`~napari_skinps.study.compare.write_pair`).
+``skinps study check MANIFEST.csv`` validates a manifest and lists every problem (exit 1 when there is one).
 """
 
 from __future__ import annotations
@@ -35,6 +36,8 @@ def add_parser(subparsers):
                        "(its workers must see the same paths)")
     r.add_argument("--resume", action="store_true", help="continue STUDY_DIR: skip finished acquisitions whose "
                    "input and settings are unchanged, redo the others")
+    r.add_argument("--retry-failed", action="store_true", help="with --resume (implied): also run again the "
+                   "acquisitions and pairs that failed with unchanged input and settings")
     r.add_argument("--overwrite", action="store_true", help="redo every acquisition of an existing STUDY_DIR")
     c = sub.add_parser("compare", help="register a follow-up to its baseline and tabulate the changes",
                        parents=[quiet_parent()])
@@ -87,7 +90,8 @@ def _run(args) -> int:
     progress = Progress(args.quiet)
     try:
         result = run_study(args.manifest, args.output, args.settings, workers=args.workers, scheduler=args.scheduler,
-                           resume=args.resume, overwrite=args.overwrite, progress=progress)
+                           resume=args.resume or args.retry_failed, overwrite=args.overwrite, progress=progress,
+                           retry_failed=args.retry_failed)
     except ManifestError as err:
         return _problems(err)
     except KeyboardInterrupt as exc:  # the finished acquisitions are in place: say so (not "nothing written")
@@ -98,6 +102,8 @@ def _run(args) -> int:
     n_fail = result.count("failed") + len(result.pair_failures)
     print(f"{result.count('done')} done, {result.count('skipped')} skipped, {result.count('failed')} failed; "
           f"{len(result.pairs)} pairs compared, {len(result.pair_failures)} not; study in {result.out_dir}")
+    if result.failed_earlier:
+        print(f"{result.failed_earlier} failed earlier, skipped; --retry-failed to retry")
     if n_fail:
         print(f"failures: {result.out_dir / 'failures.csv'}", file=sys.stderr)
     return 1 if n_fail else 0
